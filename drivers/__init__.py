@@ -1,0 +1,1 @@
+"""Talking to a Khepera: protocol grammar and the serial driver."""

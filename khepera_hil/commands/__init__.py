@@ -1,0 +1,1 @@
+"""One module per ``khepera-hil`` subcommand; each defines ``register(subparsers)``."""

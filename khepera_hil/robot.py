@@ -1,0 +1,183 @@
+"""The robot contract: what controllers see, whatever is behind it.
+
+A :class:`Robot` gives actuation (wheel speeds in Khepera units), onboard sensing (8 proximity,
+8 ambient light, wheel counters), the overhead camera's :class:`Observation` in floor
+millimetres, and the :class:`~khepera_hil.clock.Clock`. Controllers never touch pyserial or
+OpenCV. This module imports nothing from the project except the clock.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from enum import StrEnum
+from types import TracebackType
+
+from khepera_hil.clock import Clock
+
+SENSOR_COUNT = 8
+"""Proximity and ambient sensors: 0 left, 1 left 45°, 2/3 front, 4 right 45°, 5 right, 6/7 back."""
+
+SENSOR_ANGLES_RAD: tuple[float, ...] = tuple(
+    math.radians(a) for a in (90.0, 45.0, 10.0, -10.0, -45.0, -90.0, 180.0, 180.0)
+)
+"""Direction each sensor faces, counter-clockwise from straight ahead (robot frame)."""
+
+MAX_SPEED = 127
+"""Largest wheel speed magnitude in Khepera units (pulses per 10 ms)."""
+
+SPEED_UNIT_MM_S = 8.0
+"""Ground speed of one Khepera speed unit with the default 0.08 mm pulse."""
+
+SENSOR_MAX = 1023
+"""Proximity and ambient readings are 10-bit."""
+
+
+@dataclass(frozen=True)
+class Point:
+    """A position on the floor, millimetres (origin lower-left, x right, y up)."""
+
+    x_mm: float
+    y_mm: float
+
+    def distance_to(self, other: Point) -> float:
+        return math.hypot(other.x_mm - self.x_mm, other.y_mm - self.y_mm)
+
+
+@dataclass(frozen=True)
+class Pose:
+    """The robot's axle mid-point on the floor and its heading (CCW from +x)."""
+
+    x_mm: float
+    y_mm: float
+    theta_rad: float
+
+    @property
+    def point(self) -> Point:
+        return Point(self.x_mm, self.y_mm)
+
+    def bearing_to(self, target: Point) -> tuple[float, float]:
+        """(phi_rad, rho_mm): angle from the heading to the target, wrapped to (-pi, pi], and distance."""
+        dx, dy = target.x_mm - self.x_mm, target.y_mm - self.y_mm
+        return wrap_angle(math.atan2(dy, dx) - self.theta_rad), math.hypot(dx, dy)
+
+
+@dataclass(frozen=True)
+class WheelSpeeds:
+    """Left and right wheel speeds in Khepera units (pulses per 10 ms)."""
+
+    left: int
+    right: int
+
+    @classmethod
+    def clipped(cls, left: float, right: float, limit: int = MAX_SPEED) -> WheelSpeeds:
+        """Round to integers and clip to ``±limit``: what the robot is actually told."""
+        return cls(_clip(round(left), limit), _clip(round(right), limit))
+
+
+class TrackingStatus(StrEnum):
+    """Why an observation has (or lacks) a robot pose."""
+
+    OK = "ok"
+    NOT_SEEN = "not_seen"
+    AMBIGUOUS = "ambiguous"
+    NO_CALIBRATION = "no_calibration"
+    NO_FRAME = "no_frame"
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What the overhead camera tells about one frame.
+
+    ``robot`` is None unless ``status`` is OK; ``target`` is None when the target marker is not
+    seen. ``detail`` says in words what went wrong, for logs and messages.
+    """
+
+    t_s: float
+    robot: Pose | None
+    target: Point | None
+    status: TrackingStatus
+    detail: str = ""
+    frame_index: int = -1
+
+    @property
+    def ok(self) -> bool:
+        return self.status is TrackingStatus.OK and self.robot is not None
+
+
+class RobotError(Exception):
+    """Base for everything that goes wrong between a controller and its robot."""
+
+
+class LinkError(RobotError):
+    """The link to the robot failed (serial error, no reply, port gone)."""
+
+
+class TrackingError(RobotError):
+    """The camera could not give an observation (dead camera, lost robot for too long)."""
+
+
+class Robot(ABC):
+    """A Khepera with an overhead camera, as controllers see it.
+
+    Use it as a context manager: the motors are stopped when the block ends, whatever happens.
+    """
+
+    @property
+    @abstractmethod
+    def clock(self) -> Clock:
+        """The time base; ``clock.sleep(dt)`` is how a controller waits."""
+
+    @abstractmethod
+    def set_speeds(self, left: float, right: float) -> WheelSpeeds:
+        """Command wheel speeds (Khepera units); returns what was sent after rounding and clipping."""
+
+    @abstractmethod
+    def read_speeds(self) -> WheelSpeeds:
+        """The wheels' measured speeds."""
+
+    @abstractmethod
+    def read_proximity(self) -> tuple[int, ...]:
+        """The 8 IR proximity readings, 0..1023, higher = closer."""
+
+    @abstractmethod
+    def read_ambient(self) -> tuple[int, ...]:
+        """The 8 ambient-light readings, 0..1023, lower = more light."""
+
+    @abstractmethod
+    def read_counters(self) -> tuple[int, int]:
+        """The wheels' position counters in pulses."""
+
+    @abstractmethod
+    def observe(self) -> Observation:
+        """Grab a camera frame and track it."""
+
+    @abstractmethod
+    def close(self) -> None:
+        """Stop the motors and release the port and the camera."""
+
+    def stop(self) -> None:
+        """Stop both wheels."""
+        self.set_speeds(0, 0)
+
+    def __enter__(self) -> Robot:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+
+def wrap_angle(a_rad: float) -> float:
+    """Wrap an angle to (-pi, pi]."""
+    w = math.remainder(a_rad, math.tau)
+    return math.pi if w == -math.pi else w
+
+
+def _clip(v: int, limit: int) -> int:
+    return max(-limit, min(limit, int(v)))

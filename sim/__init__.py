@@ -1,0 +1,1 @@
+"""A Khepera without hardware: world physics, device emulator, synthetic overhead camera."""

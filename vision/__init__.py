@@ -1,0 +1,1 @@
+"""Seeing the robot: marker layout, calibration, tracker, camera sources."""

@@ -1,0 +1,74 @@
+"""The marker layout as data: ArUco dictionary, ids, sizes, robot marker height, arena.
+
+Defaults follow ``shared/docs/design.md``: DICT_4X4_50; id 0 on the robot (40 mm, 30 mm above
+the floor, top edge forward); id 1 the target on the floor; ids 10-13 at the arena corners
+(lower-left, lower-right, upper-right, upper-left; 60 mm), arena 1000 x 750 mm.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+from khepera_hil.robot import Point
+
+
+@dataclass(frozen=True)
+class MarkerLayout:
+    """Where every marker is and how big it is printed."""
+
+    dictionary: str = "DICT_4X4_50"
+    robot_id: int = 0
+    target_id: int = 1
+    corner_ids: tuple[int, int, int, int] = (10, 11, 12, 13)
+    robot_side_mm: float = 40.0
+    robot_height_mm: float = 30.0
+    target_side_mm: float = 40.0
+    corner_side_mm: float = 60.0
+    arena_w_mm: float = 1000.0
+    arena_h_mm: float = 750.0
+    extra: dict = field(default_factory=dict, compare=False, repr=False)
+
+    def corner_positions(self) -> dict[int, Point]:
+        """Floor position of each corner marker's centre, by id."""
+        w, h = self.arena_w_mm, self.arena_h_mm
+        points = (Point(0.0, 0.0), Point(w, 0.0), Point(w, h), Point(0.0, h))
+        return dict(zip(self.corner_ids, points, strict=True))
+
+    def with_arena(self, spec: str) -> MarkerLayout:
+        """A copy with the arena size from a ``WxH`` string in millimetres (``--arena``)."""
+        w, h = parse_arena(spec)
+        return replace(self, arena_w_mm=w, arena_h_mm=h)
+
+    def to_json(self) -> str:
+        d = asdict(self)
+        d.pop("extra")
+        return json.dumps(d, indent=2)
+
+    @classmethod
+    def load(cls, path: str | Path) -> MarkerLayout:
+        """Read a layout from a JSON file; keys not given keep their defaults."""
+        try:
+            data = json.loads(Path(path).read_text())
+        except (OSError, json.JSONDecodeError) as e:
+            raise ValueError(f"cannot read marker layout {path}: {e}") from e
+        known = {f for f in cls.__dataclass_fields__ if f != "extra"}
+        unknown = set(data) - known
+        if unknown:
+            raise ValueError(f"marker layout {path}: unknown keys {sorted(unknown)}")
+        if "corner_ids" in data:
+            data["corner_ids"] = tuple(data["corner_ids"])
+        return cls(**data)
+
+
+def parse_arena(spec: str) -> tuple[float, float]:
+    """Parse ``1000x750`` into (width_mm, height_mm)."""
+    m = re.fullmatch(r"\s*(\d+(?:\.\d+)?)\s*[xX]\s*(\d+(?:\.\d+)?)\s*", spec)
+    if not m:
+        raise ValueError(f"arena must be WIDTHxHEIGHT in millimetres, like 1000x750; got {spec!r}")
+    w, h = float(m.group(1)), float(m.group(2))
+    if w <= 0 or h <= 0:
+        raise ValueError(f"arena sides must be positive, got {spec!r}")
+    return w, h
