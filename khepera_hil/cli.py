@@ -30,7 +30,9 @@ def build_parser() -> argparse.ArgumentParser:
         ),
     )
     parser.add_argument("--version", action="version", version=f"khepera-hil {__version__}")
-    parser.add_argument("-v", "--verbose", action="count", default=0, help="more logging (-vv: traffic)")
+    parser.add_argument(
+        "-v", "--verbose", action="count", default=0, help="more logging (-vv: serial traffic)"
+    )
     parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for info in sorted(pkgutil.iter_modules(commands.__path__), key=lambda m: m.name):

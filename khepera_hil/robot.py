@@ -13,6 +13,7 @@ from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from enum import StrEnum
 from types import TracebackType
+from typing import Any
 
 from khepera_hil.clock import Clock
 
@@ -58,7 +59,7 @@ class Pose:
         return Point(self.x_mm, self.y_mm)
 
     def bearing_to(self, target: Point) -> tuple[float, float]:
-        """(phi_rad, rho_mm): angle from the heading to the target, wrapped to (-pi, pi], and distance."""
+        """(phi_rad, rho_mm): bearing from the heading to the target, in (-pi, pi], and distance."""
         dx, dy = target.x_mm - self.x_mm, target.y_mm - self.y_mm
         return wrap_angle(math.atan2(dy, dx) - self.theta_rad), math.hypot(dx, dy)
 
@@ -106,6 +107,33 @@ class Observation:
         return self.status is TrackingStatus.OK and self.robot is not None
 
 
+@dataclass(frozen=True)
+class Frame:
+    """One camera image (BGR ``numpy`` array, H x W x 3, uint8), when it was taken, its number."""
+
+    image: Any
+    t_s: float
+    index: int
+
+
+class FrameSource(ABC):
+    """Anything that yields camera frames: a USB/IP camera, a folder, the synthetic camera."""
+
+    @abstractmethod
+    def read(self) -> Frame:
+        """The next frame; raises :class:`FrameDropped` or :class:`CameraError`, never a repeat."""
+
+    @abstractmethod
+    def close(self) -> None:
+        """Release the camera."""
+
+    def __enter__(self) -> FrameSource:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
 class RobotError(Exception):
     """Base for everything that goes wrong between a controller and its robot."""
 
@@ -116,6 +144,14 @@ class LinkError(RobotError):
 
 class TrackingError(RobotError):
     """The camera could not give an observation (dead camera, lost robot for too long)."""
+
+
+class CameraError(TrackingError):
+    """The camera is gone or cannot be opened."""
+
+
+class FrameDropped(TrackingError):
+    """One frame could not be read; the next one may be fine."""
 
 
 class Robot(ABC):
@@ -131,7 +167,7 @@ class Robot(ABC):
 
     @abstractmethod
     def set_speeds(self, left: float, right: float) -> WheelSpeeds:
-        """Command wheel speeds (Khepera units); returns what was sent after rounding and clipping."""
+        """Command wheel speeds (Khepera units); returns what was sent after rounding/clipping."""
 
     @abstractmethod
     def read_speeds(self) -> WheelSpeeds:
