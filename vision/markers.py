@@ -11,8 +11,13 @@ import json
 import re
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from khepera_hil.robot import Point
+
+if TYPE_CHECKING:
+    import cv2
+    import numpy as np
 
 
 @dataclass(frozen=True)
@@ -72,3 +77,20 @@ def parse_arena(spec: str) -> tuple[float, float]:
     if w <= 0 or h <= 0:
         raise ValueError(f"arena sides must be positive, got {spec!r}")
     return w, h
+
+
+def aruco_dictionary(layout: MarkerLayout) -> cv2.aruco.Dictionary:
+    """The OpenCV ArUco dictionary a layout names, e.g. ``DICT_4X4_50``."""
+    import cv2
+
+    code = getattr(cv2.aruco, layout.dictionary, None)
+    if not isinstance(code, int):
+        raise ValueError(f"unknown ArUco dictionary {layout.dictionary!r} in the marker layout")
+    return cv2.aruco.getPredefinedDictionary(code)
+
+
+def marker_image(layout: MarkerLayout, marker_id: int, side_px: int) -> np.ndarray:
+    """One marker as a grey image ``side_px`` square (black border included, no quiet zone)."""
+    import cv2
+
+    return cv2.aruco.generateImageMarker(aruco_dictionary(layout), marker_id, side_px, borderBits=1)
