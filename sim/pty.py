@@ -1,0 +1,170 @@
+"""A pseudo-terminal the emulated robot listens on: the driver opens :attr:`PtyTransport.path`.
+
+Both ends are raw (no echo, no CR/LF translation). The transport keeps its own slave descriptor
+open, so a client may close and reopen the port at will. With ``baud`` set, each character costs
+11 bit times on the wire in each direction: the robot sees a command byte only once it would
+have arrived, and its reply bytes leave no faster than the line allows (wall time).
+"""
+
+from __future__ import annotations
+
+import errno
+import heapq
+import itertools
+import os
+import select
+import threading
+import time
+import tty
+
+from sim.link import DeviceLink
+
+BITS_PER_CHAR = 11
+_POLL_S = 0.05
+_LINE_END = (0x0A, 0x0D)
+
+
+def char_time_s(baud: int | None) -> float:
+    """Wire time of one 8N2 character (start + 8 data + 2 stop bits); 0 without pacing."""
+    return BITS_PER_CHAR / baud if baud else 0.0
+
+
+class PtyTransport:
+    """Serves a :class:`DeviceLink` on a new pty from two threads (receive, send)."""
+
+    def __init__(self, link: DeviceLink, *, baud: int | None = None) -> None:
+        if baud is not None and baud <= 0:
+            raise ValueError(f"baud rate must be positive, got {baud}")
+        self.link = link
+        self.baud = baud
+        self._master, self._slave = os.openpty()
+        tty.setraw(self._master)
+        tty.setraw(self._slave)
+        os.set_blocking(self._master, False)
+        self.path = os.ttyname(self._slave)
+        self._stop = threading.Event()
+        self._queue: list[tuple[float, int, bytes]] = []
+        self._seq = itertools.count()
+        self._wake = threading.Condition()
+        self._in_free = 0.0
+        self._out_free = 0.0
+        self._threads = [
+            threading.Thread(target=self._receive_loop, name=f"pty-rx {self.path}", daemon=True),
+            threading.Thread(target=self._send_loop, name=f"pty-tx {self.path}", daemon=True),
+        ]
+        for t in self._threads:
+            t.start()
+
+    @property
+    def char_time_s(self) -> float:
+        return char_time_s(self.baud)
+
+    def close(self) -> None:
+        """Stop serving and close the pty (a client then sees EIO / hang-up)."""
+        if self._stop.is_set():
+            return
+        self._stop.set()
+        with self._wake:
+            self._wake.notify_all()
+        for t in self._threads:
+            t.join(timeout=2.0)
+        for fd in (self._slave, self._master):
+            os.close(fd)
+
+    # --- host -> robot ---
+
+    def _receive_loop(self) -> None:
+        while not self._stop.is_set():
+            data = self._read_master()
+            if data:
+                self._accept(data, time.monotonic())
+
+    def _read_master(self) -> bytes:
+        try:
+            ready, _, _ = select.select([self._master], [], [], _POLL_S)
+            return os.read(self._master, 4096) if ready else b""
+        except BlockingIOError:
+            return b""
+        except OSError as e:  # EIO: no slave open right now (our own fd makes that rare)
+            if e.errno not in (errno.EIO, errno.EBADF):
+                raise
+            time.sleep(_POLL_S)
+            return b""
+
+    def _accept(self, data: bytes, t_read: float) -> None:
+        """Feed bytes to the link no faster than the wire delivers them, line by line."""
+        ct = self.char_time_s
+        start = 0
+        for i, b in enumerate(data):
+            self._in_free = max(t_read, self._in_free) + ct
+            if b in _LINE_END:
+                _sleep_until(self._in_free)
+                self._schedule(self.link.receive(data[start : i + 1]), self._in_free)
+                start = i + 1
+        if start < len(data):
+            self._schedule(self.link.receive(data[start:]), time.monotonic())
+
+    def _schedule(self, chunks, t_ready: float) -> None:
+        if not chunks:
+            return
+        with self._wake:
+            for c in chunks:
+                heapq.heappush(self._queue, (t_ready + c.delay_s, next(self._seq), c.data))
+            self._wake.notify()
+
+    # --- robot -> host ---
+
+    def _send_loop(self) -> None:
+        while not self._stop.is_set():
+            item = self._next_due()
+            if item is not None:
+                self._send(*item)
+
+    def _next_due(self) -> tuple[float, bytes] | None:
+        with self._wake:
+            if not self._queue:
+                self._wake.wait(_POLL_S)
+                return None
+            due = self._queue[0][0]
+            wait = due - time.monotonic()
+            if wait > 0:
+                self._wake.wait(min(wait, _POLL_S))
+                return None
+            due, _, data = heapq.heappop(self._queue)
+            return due, data
+
+    def _send(self, due: float, data: bytes) -> None:
+        """Write ``data`` with each byte released when its stop bit would have left."""
+        ct = self.char_time_s
+        if not ct:
+            self._write_all(data)
+            return
+        start = max(due, self._out_free)
+        self._out_free = start + len(data) * ct
+        sent = 0
+        while sent < len(data) and not self._stop.is_set():
+            landed = min(len(data), int((time.monotonic() - start) / ct + 1e-9))
+            if landed > sent:
+                self._write_all(data[sent:landed])
+                sent = landed
+            if sent < len(data):
+                _sleep_until(start + (sent + 1) * ct)
+
+    def _write_all(self, data: bytes) -> None:
+        view = memoryview(data)
+        while view and not self._stop.is_set():
+            try:
+                _, ready, _ = select.select([], [self._master], [], _POLL_S)
+                if ready:
+                    view = view[os.write(self._master, view) :]
+            except BlockingIOError:
+                continue
+            except OSError as e:
+                if e.errno not in (errno.EIO, errno.EBADF):
+                    raise
+                return
+
+
+def _sleep_until(t: float) -> None:
+    while (left := t - time.monotonic()) > 0:
+        time.sleep(left)
