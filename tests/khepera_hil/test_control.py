@@ -1,0 +1,169 @@
+"""Go-to-target control: every mode, the 2phi rule, adaptation, safety stops, the analytic baseline."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from kinematic_robot import KinematicRobot
+
+from khepera_hil.control import (
+    AnalyticSteering,
+    EkmSteering,
+    GotoConfig,
+    advance,
+    displacement,
+    goto,
+    parse_mode,
+)
+from khepera_hil.ekm import ExtendedKohonenMap
+from khepera_hil.robot import Point, Pose, WheelSpeeds
+
+START = Pose(300.0, 300.0, 0.5)
+TARGET = Point(650.0, 450.0)
+
+
+def trained_map(seed: int = 0) -> ExtendedKohonenMap:
+    """A 6x6 map trained on noisy analytic examples over the integer speeds 0..5."""
+    rng = np.random.default_rng(seed)
+    kin = AnalyticSteering()
+    X = rng.integers(0, 6, (600, 2)).astype(float)
+    noisy = X * (1 + 0.03 * rng.standard_normal(X.shape))
+    Y = np.array([kin.kinematics(left, right) for left, right in noisy])
+    return ExtendedKohonenMap(6, 6, 2, 2, seed=seed).fit(X, Y)
+
+
+@pytest.fixture(scope="module")
+def ekm() -> ExtendedKohonenMap:
+    return trained_map()
+
+
+def run(steering, config: GotoConfig, **robot_kw):
+    robot = KinematicRobot(pose=START, speed_noise=0.03, seed=3, **robot_kw)
+    result = goto(robot, steering, TARGET, config)
+    return robot, result
+
+
+def final_error(robot: KinematicRobot) -> float:
+    return robot.true_pose().point.distance_to(TARGET)
+
+
+def test_displacement_and_advance_are_inverse():
+    before = Pose(100.0, 200.0, 2.9)
+    after = advance(before, 0.7, 31.0)
+    theta, delta = displacement(before, after)
+    assert theta == pytest.approx(0.7) and delta == pytest.approx(31.0)
+    assert displacement(before, advance(before, 0.2, -12.0))[1] == pytest.approx(-12.0)
+
+
+def test_parse_mode():
+    assert (parse_mode("camera"), parse_mode("blind"), parse_mode("every:5")) == (1, None, 5)
+    for bad in ("every:0", "every", "sometimes"):
+        with pytest.raises(ValueError, match="mode must be"):
+            parse_mode(bad)
+
+
+def test_bad_config_is_refused():
+    with pytest.raises(ValueError, match="heading rule"):
+        GotoConfig(heading_rule="3phi")
+    with pytest.raises(ValueError):
+        GotoConfig(arrival_mm=0)
+
+
+def test_analytic_steering_solves_the_arc_and_keeps_the_turn_first():
+    kin = AnalyticSteering()
+    d = kin.choose(0.3, 20.0)
+    assert kin.kinematics(d.left, d.right) == pytest.approx((0.3, 20.0))
+    d = kin.choose(math.pi, 40.0)  # far out of range: full turn, distance as the turn allows
+    assert (d.left, d.right) == pytest.approx((0.0, 5.0))
+
+
+@pytest.mark.parametrize("mode", ["camera", "every:3"])
+def test_ekm_reaches_the_target_with_fixes(ekm, mode):
+    robot, result = run(EkmSteering(ekm), GotoConfig(mode=mode))
+    assert result.arrived
+    assert final_error(robot) < 15.0
+    every = parse_mode(mode)
+    assert result.fixes == pytest.approx(result.steps / every + 1, abs=1.01)
+    assert robot.commands[-1] == WheelSpeeds(0, 0)
+
+
+def test_blind_uses_one_fix_and_dead_reckons(ekm):
+    robot, result = run(EkmSteering(ekm), GotoConfig(mode="blind"))
+    assert result.reason == "arrived" and result.fixes == 1
+    assert robot.observations == 1
+    assert final_error(robot) < 40.0  # 3 % wheel noise over ~400 mm without a fix
+    believed = result.believed.point.distance_to(TARGET)
+    assert believed < 10.0
+
+
+def test_camera_path_is_nearly_straight_for_both_steerings(ekm):
+    for steering in (EkmSteering(ekm), AnalyticSteering()):
+        robot, result = run(steering, GotoConfig())
+        path = sum(
+            a.believed.point.distance_to(b.believed.point)
+            for a, b in zip(result.records, result.records[1:], strict=False)
+        )
+        assert path / START.point.distance_to(TARGET) < 1.25
+        assert final_error(robot) < 15.0
+
+
+def test_two_phi_rule_also_arrives(ekm):
+    robot, result = run(EkmSteering(ekm), GotoConfig(heading_rule="2phi"))
+    assert result.arrived and final_error(robot) < 15.0
+    assert result.records[0].query[0] == pytest.approx(2 * START.bearing_to(TARGET)[0], abs=0.02)
+
+
+def test_halved_wheel_sporadic_fixes_go_wrong_and_adaptation_repairs_the_map():
+    ekm = trained_map(seed=1)
+    config = GotoConfig(mode="every:5")
+    _, plain = run(EkmSteering(ekm), config, wheel_factor=(0.5, 1.0))
+    steering = EkmSteering(ekm)
+    before = steering.predict(WheelSpeeds(5, 5))
+    robot, adapted = run(steering, GotoConfig(mode="every:5", adapt=True), wheel_factor=(0.5, 1.0))
+    assert adapted.adapt_switches >= 1 and adapted.learned >= 3
+    after = steering.predict(WheelSpeeds(5, 5))
+    true_theta = (5 * 8.0 - 2.5 * 8.0) / 53.0  # the halved left wheel turns (5, 5) left
+    assert abs(after[0] - true_theta) < abs(before[0] - true_theta)
+    assert adapted.arrived and final_error(robot) < 15.0
+    assert plain.steps > adapted.steps or not plain.arrived
+
+
+def test_target_from_the_marker_when_none_is_given(ekm):
+    robot = KinematicRobot(pose=START, target=TARGET, seed=2)
+    result = goto(robot, EkmSteering(ekm), None, GotoConfig())
+    assert result.arrived and result.target.distance_to(TARGET) < 1e-9
+    robot = KinematicRobot(pose=START, seed=2)
+    assert goto(robot, EkmSteering(ekm), None, GotoConfig()).reason == "no_target"
+
+
+def test_safety_stops(ekm):
+    steering = EkmSteering(ekm)
+    robot = KinematicRobot(pose=START, lost_steps=frozenset(range(2, 100)), seed=4)
+    result = goto(robot, steering, TARGET, GotoConfig(max_lost=3))
+    assert result.reason == "lost" and result.steps == 5
+    assert robot.commands[-1] == WheelSpeeds(0, 0)
+
+    robot = KinematicRobot(pose=Pose(960.0, 375.0, 0.0), seed=4)
+    result = goto(robot, steering, Point(1200.0, 375.0), GotoConfig())
+    assert result.reason == "wall" and robot.true_pose().x_mm < 1000 - 27.5
+
+    robot = KinematicRobot(pose=START, fail_after_commands=4, seed=4)
+    result = goto(robot, steering, TARGET, GotoConfig())
+    assert result.reason == "link_error" and "cable" in result.detail
+
+    robot = KinematicRobot(pose=START, seed=4)
+    result = goto(robot, steering, TARGET, GotoConfig(max_steps=3))
+    assert result.reason == "out_of_steps" and result.steps == 3
+    assert robot.commands[-1] == WheelSpeeds(0, 0)
+
+
+def test_each_step_reports_query_winner_speeds_and_belief(ekm):
+    _, result = run(EkmSteering(ekm), GotoConfig())
+    first = result.records[0]
+    phi, rho = START.bearing_to(TARGET)
+    assert first.query == pytest.approx((phi, rho), abs=1.0)
+    assert first.winner is not None and 0 <= first.winner < 36
+    assert first.sent == WheelSpeeds.clipped(*ekm.fan_in[first.winner])
+    assert first.fix is not None
