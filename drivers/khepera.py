@@ -1,0 +1,854 @@
+"""pyserial driver for the Khepera I/II: one checked transaction per command, never a stale answer.
+
+:class:`Khepera` opens any pyserial port name or URL (``/dev/ttyUSB0``, an emulator pty,
+``socket://``, ``emulator://NAME``), speaks the grammar of :mod:`drivers.protocol`, and matches
+every reply to its own command. The protocol has no sequence numbers, so the driver keeps the line
+in step itself:
+
+- bytes already waiting before a command is sent are discarded (they cannot be its answer);
+- a reply is accepted only if it parses for the command's own letter and nothing else follows it;
+- after any failure (timeout, wrong letter, ``z,...``/``Command not found``, garbage, port error)
+  the line is drained until quiet and then re-synchronised with a probe of a *different* letter,
+  whose answer proves every earlier reply has been read; only then is the command re-sent.
+
+Retries: reads (``spec.idempotent``) and setters whose repetition is harmless because they set an
+absolute value (``A C D F G J P`` and ``L`` with action 0/1) are re-sent up to ``retries`` times.
+``T`` (turret), ``W`` (bus write) and ``L`` toggle are sent once: their effect on repetition is not
+known, so a failure raises at once and says the command may have been executed.
+
+The motors are stopped (``D,0,0``) on :meth:`Khepera.close`, when a ``with`` block ends (also by an
+exception), at interpreter exit and on SIGINT/SIGTERM (:class:`drivers.safety.StopGuard`).
+"""
+
+from __future__ import annotations
+
+import enum
+import logging
+import re
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, fields
+from types import TracebackType
+
+import serial
+
+from drivers import protocol
+from drivers.safety import StopGuard
+from khepera_hil.clock import Clock
+from khepera_hil.robot import LinkError, WheelSpeeds
+
+log = logging.getLogger(__name__)
+traffic_log = logging.getLogger("khepera_hil.traffic")
+
+BAUD_RATES = (9600, 19200, 38400, 57600, 115200)
+"""Khepera I running modes 1/2/3 give 9600/19200/38400; the Khepera II adds 57600 and 115200."""
+TERMINATORS = (b"\n", b"\r", b"\r\n")
+BITS_PER_CHAR = 11
+"""1 start + 8 data + 2 stop bits."""
+DEFAULT_PULSE_MM = 0.08
+SPEED_PERIOD_S = 0.01
+"""A speed unit is one pulse per 10 ms."""
+RETRY_SAFE_SETTERS = frozenset("ACDFGJP")
+"""Setters of an absolute value: sending one twice leaves the robot as sending it once."""
+MAX_REPLY_LINE = 256
+"""A longer unterminated run of bytes is garbage, not a reply."""
+POLL_S = 0.01
+"""Longest single blocking read; bounds how far a deadline can be overshot."""
+
+_EOL = re.compile(rb"[\r\n]")
+_REPLY_SHAPE = re.compile(r"^[a-z](,|$)")
+
+
+# --- errors ---------------------------------------------------------------------------------
+
+
+class KheperaError(LinkError):
+    """Base of every driver error; ``command`` is the command line, ``raw`` the last bytes seen."""
+
+    def __init__(self, message: str, raw: bytes = b"", command: str = "") -> None:
+        Exception.__init__(self, f"{message} (raw: {raw!r})" if raw else message)
+        self.raw = raw
+        self.command = command
+
+
+class PortError(KheperaError):
+    """The serial port cannot be opened or used (missing, busy, no permission, closed)."""
+
+
+class PortGone(PortError):
+    """The port disappeared (USB unplugged) and did not come back within the reconnect budget."""
+
+
+class ReplyTimeout(KheperaError):
+    """No complete reply within the time the baud rate and the reply's length allow."""
+
+
+class BadReply(KheperaError, protocol.MalformedReply):
+    """Garbage, a reply of another command, or extra data after the reply, on every attempt."""
+
+
+class CommandRefused(KheperaError, protocol.ErrorReply):
+    """The robot answered ``z,...`` or ``Command not found`` on every attempt."""
+
+
+class WrongRobot(KheperaError, protocol.UnsupportedDialect):
+    """The peer is not a Khepera I/II (a Khepera III, or something else entirely)."""
+
+
+class LineNotQuiet(KheperaError):
+    """The peer keeps sending unasked: not a Khepera, or a wrong baud rate."""
+
+
+# --- value types ----------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Versions:
+    """The ``B`` reply: BIOS and protocol versions, e.g. ``5.02`` and ``5.01``."""
+
+    bios: str
+    protocol: str
+
+
+class MotorMode(enum.IntEnum):
+    """How a motor is driven, as ``K`` reports it."""
+
+    SPEED = 0
+    POSITION = 1
+    PWM = 2
+
+
+@dataclass(frozen=True)
+class MotorStatus:
+    """The ``K`` reply per motor: on target (position mode), control mode, controller error."""
+
+    left_on_target: bool
+    left_mode: MotorMode
+    left_error: int
+    right_on_target: bool
+    right_mode: MotorMode
+    right_error: int
+
+    @property
+    def on_target(self) -> bool:
+        return self.left_on_target and self.right_on_target
+
+    @classmethod
+    def from_values(cls, values: tuple[int, ...]) -> MotorStatus:
+        tl, ml, el, tr, mr, er = values
+        return cls(bool(tl), MotorMode(ml), el, bool(tr), MotorMode(mr), er)
+
+
+@dataclass(frozen=True)
+class DriverStats:
+    """Counters since the driver was made.
+
+    ``transactions`` commands asked for; ``retries`` re-sends; ``errors`` failed attempts of any
+    kind; ``timeouts`` the failed attempts that were timeouts; ``reconnects`` successful port
+    reopenings; ``banners`` robot resets seen; ``discarded_lines`` stale or unasked lines thrown
+    away; ``failures`` commands that raised after all attempts.
+    """
+
+    transactions: int = 0
+    retries: int = 0
+    errors: int = 0
+    timeouts: int = 0
+    reconnects: int = 0
+    banners: int = 0
+    discarded_lines: int = 0
+    failures: int = 0
+
+
+@dataclass(frozen=True)
+class TrafficEvent:
+    """One attempt of one command: line sent, reply or error; attempt 0 is a resync."""
+
+    t_s: float
+    command: str
+    reply: str | None
+    error: str | None
+    attempt: int
+
+
+# --- units ----------------------------------------------------------------------------------
+
+
+def speed_to_mm_s(units: float, pulse_mm: float = DEFAULT_PULSE_MM) -> float:
+    """Khepera speed units (pulses / 10 ms) to mm/s."""
+    return units * pulse_mm / SPEED_PERIOD_S
+
+
+def mm_s_to_speed(v_mm_s: float, pulse_mm: float = DEFAULT_PULSE_MM) -> float:
+    """mm/s to Khepera speed units (not rounded: see ``WheelSpeeds.clipped``)."""
+    return v_mm_s * SPEED_PERIOD_S / pulse_mm
+
+
+def pulses_to_mm(pulses: float, pulse_mm: float = DEFAULT_PULSE_MM) -> float:
+    """Encoder pulses to millimetres of wheel travel."""
+    return pulses * pulse_mm
+
+
+def mm_to_pulses(mm: float, pulse_mm: float = DEFAULT_PULSE_MM) -> float:
+    """Millimetres of wheel travel to encoder pulses (not rounded)."""
+    return mm / pulse_mm
+
+
+def is_retry_safe(letter: str, args: tuple[int, ...]) -> bool:
+    """True when re-sending the command cannot change the outcome (see the module docstring)."""
+    if protocol.spec_for(letter).idempotent or letter in RETRY_SAFE_SETTERS:
+        return True
+    return letter == "L" and len(args) == 2 and args[1] != 2
+
+
+def _reply_chars(spec: protocol.CommandSpec) -> int:
+    """Longest reply line of a command, terminator included."""
+    if spec.letter == "B":
+        return 32
+    if spec.letter == "T":
+        return protocol.MAX_LINE + 4
+    widths = (max(len(str(lo)), len(str(hi))) for lo, hi in spec.reply)
+    return 1 + sum(1 + w for w in widths) + len(protocol.REPLY_TERMINATOR)
+
+
+_REPLY_CHARS = {letter: _reply_chars(spec) for letter, spec in protocol.COMMANDS.items()}
+
+
+class _Failed(Exception):
+    """One failed attempt (internal): ``kind`` picks the public error raised at the end."""
+
+    def __init__(self, kind: type[KheperaError], message: str, raw: bytes = b"") -> None:
+        super().__init__(message)
+        self.kind = kind
+        self.raw = raw
+
+
+# --- the driver -----------------------------------------------------------------------------
+
+
+class Khepera:
+    """A Khepera I/II on a serial port; one transaction at a time, thread-safe.
+
+    ``port`` is a pyserial port name or URL, or a ``serial.SerialBase`` (which the driver then
+    owns and closes). Line settings: ``baudrate`` 8N2, no flow control. Reply timeouts are the
+    wire time of command and longest reply (11 bits a character) plus ``firmware_latency_s`` plus
+    ``timeout_margin_s``; ``quiet_s`` is how long the line must stay silent to count as drained.
+    ``clock`` only stamps :class:`TrafficEvent` times (serial timing is always real time).
+    """
+
+    def __init__(
+        self,
+        port: str | serial.SerialBase,
+        *,
+        baudrate: int = 9600,
+        terminator: bytes = b"\n",
+        retries: int = 3,
+        timeout_margin_s: float = 0.2,
+        firmware_latency_s: float = 0.02,
+        quiet_s: float = 0.05,
+        pulse_mm: float = DEFAULT_PULSE_MM,
+        exclusive: bool = True,
+        reconnect: bool = True,
+        reconnect_attempts: int = 5,
+        reconnect_backoff_s: float = 0.2,
+        stop_on_exit: bool = True,
+        clock: Clock | None = None,
+    ) -> None:
+        if baudrate not in BAUD_RATES:
+            raise ValueError(f"baud rate {baudrate} not supported; use one of {BAUD_RATES}")
+        if terminator not in TERMINATORS:
+            raise ValueError(f"terminator must be one of {TERMINATORS}, got {terminator!r}")
+        if retries < 0 or reconnect_attempts < 0:
+            raise ValueError("retries and reconnect_attempts must be >= 0")
+        if min(timeout_margin_s, firmware_latency_s, quiet_s, reconnect_backoff_s) < 0:
+            raise ValueError("timeouts, margins and backoff must be >= 0")
+        if pulse_mm <= 0:
+            raise ValueError(f"pulse_mm must be positive, got {pulse_mm}")
+        self.port_name = port if isinstance(port, str) else (port.port or repr(port))
+        self._given_port = None if isinstance(port, str) else port
+        self._port: serial.SerialBase | None = None
+        self.baudrate = baudrate
+        self.terminator = terminator
+        self.retries = retries
+        self.timeout_margin_s = timeout_margin_s
+        self.firmware_latency_s = firmware_latency_s
+        self.quiet_s = quiet_s
+        self.max_drain_s = max(2.0, 20 * quiet_s)
+        self.pulse_mm = pulse_mm
+        self.exclusive = exclusive
+        self.reconnect = reconnect
+        self.reconnect_attempts = reconnect_attempts
+        self.reconnect_backoff_s = reconnect_backoff_s
+        self.stop_on_exit = stop_on_exit
+        self.versions_info: Versions | None = None
+        self._clock = clock
+        self._t0 = time.monotonic()
+        self._lock = threading.RLock()
+        self._rx = bytearray()
+        self._counts = {f.name: 0 for f in fields(DriverStats)}
+        self._listeners: list[Callable[[TrafficEvent], None]] = []
+        self._closed = False
+        self._connecting = False
+        self._guard = StopGuard(self._emergency_stop, at_exit=self._close_at_exit)
+
+    # --- life cycle ---
+
+    @property
+    def char_time_s(self) -> float:
+        """Wire time of one character at this baud rate."""
+        return BITS_PER_CHAR / self.baudrate
+
+    @property
+    def is_open(self) -> bool:
+        return self._port is not None and self._port.is_open
+
+    def open(self) -> None:
+        """Open and configure the port (idempotent); install the motor-stop guard."""
+        with self._lock:
+            if self._closed:
+                raise PortError(f"driver for {self.port_name} is closed; make a new one")
+            if self.is_open:
+                return
+            self._open_port()
+            if self.stop_on_exit:
+                self._guard.install()
+
+    def connect(self) -> Versions:
+        """Open, drain the boot banner and stale bytes, probe with ``B``, refuse a Khepera III."""
+        with self._lock:
+            self.open()
+            self._drain()
+            self._connecting = True
+            try:
+                versions = self.versions()
+                self._check_not_k3()
+            except WrongRobot:
+                raise
+            except KheperaError as e:
+                raise type(e)(
+                    f"no Khepera I/II answering on {self.port_name} at {self.baudrate} baud: {e}. "
+                    "Check the cable and that the baud rate matches the robot's running mode "
+                    "(mode 1 = 9600, 2 = 19200, 3 = 38400)",
+                    command=e.command,
+                ) from e
+            finally:
+                self._connecting = False
+            self.versions_info = versions
+            log.info("Khepera on %s: BIOS %s, protocol %s", self.port_name, *_pair(versions))
+            return versions
+
+    def close(self) -> None:
+        """Stop the motors (if ``stop_on_exit``), release the port and the guard. Idempotent."""
+        self._close(suppress=False)
+
+    def __enter__(self) -> Khepera:
+        self.connect()
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self._close(suppress=exc is not None)
+
+    def add_listener(self, callback: Callable[[TrafficEvent], None]) -> None:
+        """Call ``callback`` with a :class:`TrafficEvent` after every attempt."""
+        self._listeners.append(callback)
+
+    def remove_listener(self, callback: Callable[[TrafficEvent], None]) -> None:
+        self._listeners.remove(callback)
+
+    @property
+    def stats(self) -> DriverStats:
+        with self._lock:
+            return DriverStats(**self._counts)
+
+    # --- commands ---
+
+    def versions(self) -> Versions:
+        bios, proto = self.transact("B")
+        return Versions(str(bios), str(proto))
+
+    def set_speed(self, left: int, right: int) -> None:
+        """Wheel speeds in pulses / 10 ms, ±127 (speed mode, applied at once)."""
+        self.transact("D", left, right)
+
+    def set_speed_mm_s(self, left_mm_s: float, right_mm_s: float) -> WheelSpeeds:
+        """Wheel speeds in mm/s; returns the speeds actually sent after rounding and clipping."""
+        sent = WheelSpeeds.clipped(self.mm_s_to_speed(left_mm_s), self.mm_s_to_speed(right_mm_s))
+        self.set_speed(sent.left, sent.right)
+        return sent
+
+    def stop(self) -> None:
+        """Both wheels to zero speed."""
+        self.set_speed(0, 0)
+
+    def read_speed(self) -> WheelSpeeds:
+        return WheelSpeeds(*self._ints("E"))
+
+    def set_position(self, left: int, right: int) -> None:
+        """Absolute position targets in pulses (position mode with the ``J`` profile)."""
+        self.transact("C", left, right)
+
+    def set_counters(self, left: int, right: int) -> None:
+        self.transact("G", left, right)
+
+    def read_position(self) -> tuple[int, int]:
+        left, right = self._ints("H")
+        return left, right
+
+    def read_adc(self, channel: int) -> int:
+        """10-bit A/D channel 0..5."""
+        return self._ints("I", channel)[0]
+
+    def set_profile(self, max_left: int, acc_left: int, max_right: int, acc_right: int) -> None:
+        """Position-mode profile: max speed (pulses / 10 ms) and acceleration per wheel."""
+        self.transact("J", max_left, acc_left, max_right, acc_right)
+
+    def motor_status(self) -> MotorStatus:
+        return MotorStatus.from_values(self._ints("K"))
+
+    def set_led(self, led: int, action: int) -> None:
+        """LED 0 (lateral) or 1 (frontal): action 0 off, 1 on, 2 toggle; toggles are not retried."""
+        self.transact("L", led, action)
+
+    def read_proximity(self) -> tuple[int, ...]:
+        return self._ints("N")
+
+    def read_ambient(self) -> tuple[int, ...]:
+        return self._ints("O")
+
+    def set_pwm(self, left: int, right: int) -> None:
+        """Open-loop PWM, ±255."""
+        self.transact("P", left, right)
+
+    def read_bus(self, address: int) -> int:
+        return self._ints("R", address)[0]
+
+    def write_bus(self, data: int, address: int) -> None:
+        """Write one extension-bus byte (never retried)."""
+        self.transact("W", data, address)
+
+    def turret(self, turret_id: int, command: str) -> str:
+        """Pass a one-line command to extension turret ``turret_id``; its reply (never retried)."""
+        return str(self.transact("T", turret_id, payload=command)[0])
+
+    def set_speed_pid(self, kp: int, ki: int, kd: int) -> None:
+        self.transact("A", kp, ki, kd)
+
+    def set_position_pid(self, kp: int, ki: int, kd: int) -> None:
+        self.transact("F", kp, ki, kd)
+
+    # --- units ---
+
+    def speed_to_mm_s(self, units: float) -> float:
+        return speed_to_mm_s(units, self.pulse_mm)
+
+    def mm_s_to_speed(self, v_mm_s: float) -> float:
+        return mm_s_to_speed(v_mm_s, self.pulse_mm)
+
+    def pulses_to_mm(self, pulses: float) -> float:
+        return pulses_to_mm(pulses, self.pulse_mm)
+
+    def mm_to_pulses(self, mm: float) -> float:
+        return mm_to_pulses(mm, self.pulse_mm)
+
+    # --- transactions ---
+
+    def reply_timeout_s(self, letter: str, command_len: int) -> float:
+        """How long to wait for the reply to a command line of ``command_len`` bytes."""
+        chars = command_len + _REPLY_CHARS[letter]
+        return chars * self.char_time_s + self.firmware_latency_s + self.timeout_margin_s
+
+    def transact(
+        self, letter: str, *args: int, payload: str = ""
+    ) -> tuple[int, ...] | tuple[str, ...]:
+        """Send one command and return its reply's values; retries as the module docstring says."""
+        line = protocol.encode_command(letter, *args, payload=payload, terminator=self.terminator)
+        repeatable = is_retry_safe(letter, args)
+        with self._lock:
+            return self._transact(line, letter, 1 + self.retries if repeatable else 1, repeatable)
+
+    def _ints(self, letter: str, *args: int) -> tuple[int, ...]:
+        return tuple(int(v) for v in self.transact(letter, *args))
+
+    def _transact(self, line: bytes, letter: str, attempts: int, repeatable: bool = True) -> tuple:
+        if not self.is_open:
+            self.open()
+        self._count("transactions")
+        command = line.rstrip(b"\r\n").decode("ascii")
+        failure: _Failed | None = None
+        for attempt in range(1, attempts + 1):
+            if failure is not None:
+                self._count("retries")
+                self._resync(letter)
+            try:
+                values, reply = self._attempt(line, letter)
+            except _Failed as f:
+                failure = f
+            except (serial.SerialException, OSError) as e:
+                failure = _Failed(PortError, f"serial port error: {e}")
+                self._emit(command, None, failure, attempt)
+                self._count("errors")
+                try:
+                    self._recover_port(e)
+                except PortGone:
+                    self._count("failures")
+                    raise
+                continue
+            else:
+                self._emit(command, reply, None, attempt)
+                return values
+            self._count("errors")
+            if failure.kind is ReplyTimeout:
+                self._count("timeouts")
+            self._emit(command, None, failure, attempt)
+            if failure.kind is WrongRobot and self._connecting:
+                break  # a Khepera III does not become a Khepera II by asking again
+        assert failure is not None
+        self._count("failures")
+        self._drain_quietly()
+        raise self._final_error(failure, command, attempt, repeatable)
+
+    def _final_error(
+        self, failure: _Failed, command: str, attempts: int, repeatable: bool
+    ) -> KheperaError:
+        tries = f"after {attempts} attempt{'s' if attempts > 1 else ''}"
+        if not repeatable:
+            tries += " (not repeated: it may or may not have been executed)"
+        return failure.kind(f"{command}: {failure} {tries}", failure.raw, command)
+
+    def _attempt(self, line: bytes, letter: str) -> tuple[tuple, str]:
+        self._discard_waiting()
+        self._write(line)
+        deadline = time.monotonic() + self.reply_timeout_s(letter, len(line))
+        in_banner = False
+        while True:
+            raw = self._read_line(deadline)
+            if raw is None:
+                raise _Failed(ReplyTimeout, "no reply in time", bytes(self._rx))
+            text = raw.decode("ascii", "replace")
+            if protocol.is_banner(text):
+                self._saw_banner(text)
+                in_banner = True
+                continue
+            if in_banner and not (_REPLY_SHAPE.match(text) or protocol.is_error_text(text)):
+                self._count("discarded_lines")
+                continue  # the rest of the banner
+            return self._decode(raw, text, letter), text
+
+    def _decode(self, raw: bytes, text: str, letter: str) -> tuple:
+        try:
+            values = protocol.decode_reply(raw, letter)
+        except protocol.UnsupportedDialect as e:
+            raise _Failed(WrongRobot, str(e), raw) from None
+        except protocol.UnexpectedReply:
+            raise _Failed(BadReply, f"reply of another command: {text!r}", raw) from None
+        except protocol.ErrorReply:
+            raise _Failed(CommandRefused, f"robot refused: {text!r}", raw) from None
+        except protocol.ProtocolError as e:
+            raise _Failed(BadReply, f"garbage reply: {e}", raw) from None
+        if self._rx.strip(b"\r\n"):
+            extra = bytes(self._rx)
+            raise _Failed(BadReply, "unexpected data after the reply (line out of step)", extra)
+        return values
+
+    def _check_not_k3(self) -> None:
+        """A Khepera III answers ``N`` with 11 values and a time stamp; refuse it."""
+        try:
+            self.read_proximity()
+        except WrongRobot:
+            raise
+        except BadReply as e:
+            raise WrongRobot(
+                f"{self.port_name} answers B but not N like a Khepera I/II: {e}", e.raw
+            ) from e
+
+    # --- line discipline ---
+
+    def _read_line(self, deadline: float) -> bytes | None:
+        """The next non-empty line from the port, or None at the deadline."""
+        while True:
+            line = self._pop_line()
+            if line is not None:
+                return line
+            if len(self._rx) > MAX_REPLY_LINE:
+                raw = bytes(self._rx)
+                self._rx.clear()
+                raise _Failed(BadReply, "over-long line without a terminator", raw)
+            if time.monotonic() >= deadline:
+                return None
+            self._fill()
+
+    def _pop_line(self) -> bytes | None:
+        while True:
+            m = _EOL.search(self._rx)
+            if m is None:
+                return None
+            line = bytes(self._rx[: m.start()])
+            del self._rx[: m.end()]
+            if line:
+                return line
+
+    def _fill(self) -> bool:
+        """Read what arrives within one poll slice into the buffer; True if anything came."""
+        port = self._port
+        assert port is not None
+        data = port.read(1)
+        if not data:
+            return False
+        waiting = port.in_waiting
+        if waiting:
+            data += port.read(waiting)
+        self._traffic("RX", data)
+        self._rx += data
+        return True
+
+    def _write(self, line: bytes) -> None:
+        assert self._port is not None
+        self._traffic("TX", line)
+        self._port.write(line)
+
+    def _discard_waiting(self) -> None:
+        """Throw away everything received before the command is sent: it cannot be its answer."""
+        assert self._port is not None
+        waiting = self._port.in_waiting
+        if waiting:
+            data = self._port.read(waiting)
+            self._traffic("RX", data)
+            self._rx += data
+        self._discard_lines()
+
+    def _discard_lines(self) -> None:
+        while (line := self._pop_line()) is not None:
+            text = line.decode("ascii", "replace")
+            if protocol.is_banner(text):
+                self._saw_banner(text)
+            else:
+                self._count("discarded_lines")
+                log.debug("discarded stale line %r", line)
+        self._rx.clear()
+
+    def _drain(self) -> None:
+        """Read and discard until the line has been silent for ``quiet_s``."""
+        start = last = time.monotonic()
+        while True:
+            got = self._fill()
+            now = time.monotonic()
+            self._discard_lines_keep_partial()
+            if got:
+                last = now
+            elif now - last >= self.quiet_s:
+                self._rx.clear()
+                return
+            if now - start > self.max_drain_s:
+                self._rx.clear()
+                raise LineNotQuiet(
+                    f"{self.port_name} kept sending for {self.max_drain_s:.1f} s unasked: not a "
+                    f"Khepera, or the baud rate ({self.baudrate}) does not match the robot's"
+                )
+
+    def _discard_lines_keep_partial(self) -> None:
+        partial_start = max(self._rx.rfind(b"\n"), self._rx.rfind(b"\r")) + 1
+        partial = bytes(self._rx[partial_start:])
+        del self._rx[partial_start:]
+        self._discard_lines()
+        self._rx += partial
+
+    def _drain_quietly(self) -> None:
+        try:
+            self._drain()
+        except (KheperaError, serial.SerialException, OSError) as e:
+            log.warning("could not drain %s: %s", self.port_name, e)
+
+    def _resync(self, letter: str) -> None:
+        """Drain, then prove the line is in step: a probe of another letter must be answered."""
+        probe = "B" if letter != "B" else "E"
+        line = protocol.encode_command(probe, terminator=self.terminator)
+        command = probe
+        for _ in range(2):
+            try:
+                self._drain()
+                _, reply = self._attempt_sync(line, probe)
+            except _Failed as f:
+                self._emit(command, None, f, 0)
+                continue
+            except (KheperaError, serial.SerialException, OSError) as e:
+                log.warning("resync on %s failed: %s", self.port_name, e)
+                return
+            self._emit(command, reply, None, 0)
+            return
+
+    def _attempt_sync(self, line: bytes, letter: str) -> tuple[tuple, str]:
+        """Like an attempt, but lines of other letters before the probe's answer are skipped."""
+        self._discard_waiting()
+        self._write(line)
+        deadline = time.monotonic() + self.reply_timeout_s(letter, len(line)) + self.quiet_s
+        while True:
+            raw = self._read_line(deadline)
+            if raw is None:
+                raise _Failed(ReplyTimeout, "no reply to the resync probe", bytes(self._rx))
+            text = raw.decode("ascii", "replace")
+            try:
+                values = protocol.decode_reply(raw, letter)
+            except protocol.ProtocolError:
+                if protocol.is_banner(text):
+                    self._saw_banner(text)
+                else:
+                    self._count("discarded_lines")
+                continue
+            self._discard_lines_keep_partial()
+            return values, text
+
+    def _saw_banner(self, text: str) -> None:
+        self._count("banners")
+        log.warning(
+            "robot on %s reset (banner %r): speeds, counters and gains are back to defaults",
+            self.port_name,
+            text,
+        )
+
+    # --- port handling ---
+
+    def _open_port(self) -> None:
+        port = self._given_port
+        try:
+            if port is None:
+                port = serial.serial_for_url(self.port_name, do_not_open=True)
+            self._configure(port)
+            if not port.is_open:
+                port.open()
+        except (serial.SerialException, OSError, ValueError) as e:
+            raise PortError(_open_message(self.port_name, e)) from e
+        self._port = port
+        self._rx.clear()
+
+    def _configure(self, port: serial.SerialBase) -> None:
+        port.baudrate = self.baudrate
+        port.bytesize = serial.EIGHTBITS
+        port.parity = serial.PARITY_NONE
+        port.stopbits = serial.STOPBITS_TWO
+        port.xonxoff = False
+        port.rtscts = False
+        port.dsrdtr = False
+        port.timeout = POLL_S
+        port.write_timeout = 2.0
+        if type(port).__module__ == "serial.serialposix":
+            port.exclusive = self.exclusive  # flock; URL backends have no such thing
+
+    def _close_port(self) -> None:
+        port = self._port
+        if port is None:
+            return
+        try:
+            port.close()
+        except (serial.SerialException, OSError) as e:
+            log.debug("closing %s: %s", self.port_name, e)
+        self._rx.clear()
+
+    def _recover_port(self, cause: BaseException) -> None:
+        """Close and reopen the same port with bounded backoff; PortGone when it stays away."""
+        log.warning("serial port %s failed: %s", self.port_name, cause)
+        self._close_port()
+        if not self.reconnect:
+            self._port = None
+            raise PortGone(f"serial port {self.port_name} failed: {cause} (reconnect disabled)")
+        delay = self.reconnect_backoff_s
+        waited = 0.0
+        for _ in range(self.reconnect_attempts):
+            time.sleep(delay)
+            waited += delay
+            try:
+                self._open_port()
+                self._drain()
+            except (KheperaError, serial.SerialException, OSError) as e:
+                log.info("reopening %s: %s", self.port_name, e)
+                self._close_port()
+                delay = min(2 * delay, 5.0)
+                continue
+            self._count("reconnects")
+            log.warning("serial port %s is back", self.port_name)
+            return
+        self._port = None
+        raise PortGone(
+            f"serial port {self.port_name} is gone ({cause}) and did not come back after "
+            f"{self.reconnect_attempts} attempts over {waited:.1f} s: is the cable plugged in?"
+        )
+
+    # --- safety ---
+
+    def _close(self, *, suppress: bool) -> None:
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            stop_error: BaseException | None = None
+            try:
+                if self.stop_on_exit and self.is_open:
+                    self.stop()
+            except KheperaError as e:
+                stop_error = e
+                log.error("could not stop the motors on %s: %s", self.port_name, e)
+            finally:
+                self._guard.uninstall()
+                self._close_port()
+                self._port = None
+            if stop_error is not None and not suppress:
+                raise stop_error
+
+    def _close_at_exit(self) -> None:
+        self._close(suppress=True)
+
+    def _emergency_stop(self) -> None:
+        """Stop from a signal handler: one attempt, and raw bytes if the line is busy elsewhere."""
+        stop_line = protocol.encode_command("D", 0, 0, terminator=self.terminator)
+        if not self._lock.acquire(timeout=1.0):
+            if self._port is not None:
+                self._port.write(stop_line)
+            return
+        try:
+            if self.is_open:
+                self._transact(stop_line, "D", 2)
+        finally:
+            self._lock.release()
+
+    # --- bookkeeping ---
+
+    def _count(self, name: str) -> None:
+        self._counts[name] += 1
+
+    def _now(self) -> float:
+        return self._clock.now() if self._clock is not None else time.monotonic() - self._t0
+
+    def _emit(self, command: str, reply: str | None, failure: _Failed | None, attempt: int) -> None:
+        if not self._listeners:
+            return
+        error = None if failure is None else f"{failure.kind.__name__}: {failure}"
+        event = TrafficEvent(self._now(), command, reply, error, attempt)
+        for listener in list(self._listeners):
+            try:
+                listener(event)
+            except Exception as e:  # a broken listener must not break the link
+                log.error("traffic listener %r failed: %s", listener, e)
+
+    def _traffic(self, direction: str, data: bytes) -> None:
+        if traffic_log.isEnabledFor(logging.DEBUG):
+            traffic_log.debug("%s %s %.6f %r", self.port_name, direction, self._now(), data)
+
+
+def _pair(v: Versions) -> tuple[str, str]:
+    return v.bios, v.protocol
+
+
+def _open_message(port: str, e: BaseException) -> str:
+    text = str(e)
+    hint = ""
+    if "No such file" in text or "Errno 2]" in text:
+        hint = " (is the cable plugged in? `python -m serial.tools.list_ports` lists the ports)"
+    elif "Permission denied" in text or "Errno 13]" in text:
+        hint = " (join the port's group, e.g. `sudo usermod -aG dialout $USER`, and log in again)"
+    elif "lock" in text.lower() or "busy" in text.lower():
+        hint = " (another program has the port open)"
+    return f"cannot open serial port {port}: {text}{hint}"
