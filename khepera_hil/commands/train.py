@@ -1,0 +1,112 @@
+"""``khepera-hil train``: fit an Extended Kohonen Map to a collected dataset and save it."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Any
+
+DEFAULT_GRID = "6x6"
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "train",
+        help="train the EKM on a collected dataset",
+        description=(
+            "Train an Extended Kohonen Map on <wheel speeds, displacement> examples "
+            "(columns wl, wr, theta_rad, delta_mm of a `collect` CSV), print its quality "
+            "(quantisation error, topographic error, forward RMSE on held-out examples) and "
+            "save it as .npz."
+        ),
+    )
+    p.add_argument("dataset", help="CSV written by `khepera-hil collect`")
+    p.add_argument("--out", required=True, help="model file to write (.npz)")
+    p.add_argument("--grid", default=DEFAULT_GRID, type=parse_grid, help="ROWSxCOLS (6x6)")
+    p.add_argument("--steps", type=positive_int, default=None, help="training steps (15 passes)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (0)")
+    p.add_argument("--init", choices=("random", "grid"), default="random", help="initialisation")
+    p.add_argument(
+        "--holdout",
+        type=holdout_fraction,
+        default=0.1,
+        help="share of examples held out to measure the forward error (0.1; 0 = train on all)",
+    )
+    p.set_defaults(func=run)
+
+
+def parse_grid(text: str) -> tuple[int, int]:
+    """'6x6' -> (6, 6); argparse error otherwise."""
+    parts = text.lower().split("x")
+    try:
+        rows, cols = (int(v) for v in parts)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"grid {text!r} must look like 6x6") from None
+    if rows < 1 or cols < 1 or rows * cols < 2:
+        raise argparse.ArgumentTypeError(f"grid {text!r} needs at least 2 neurons")
+    return rows, cols
+
+
+def positive_int(text: str) -> int:
+    """An integer >= 1, or an argparse error."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{value} must be >= 1")
+    return value
+
+
+def holdout_fraction(text: str) -> float:
+    """A share in [0, 1), or an argparse error."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not 0.0 <= value < 1.0:
+        raise argparse.ArgumentTypeError(f"{value} must be in [0, 1)")
+    return value
+
+
+def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from khepera_hil.dataset import INPUT_COLUMNS, OUTPUT_COLUMNS, read_examples
+    from khepera_hil.ekm import ExtendedKohonenMap, stderr_progress
+
+    X, Y = read_examples(args.dataset)
+    order = np.random.default_rng(args.seed).permutation(len(X))
+    n_test = round(args.holdout * len(X))
+    if n_test and len(X) - n_test < 2:
+        raise ValueError(f"{args.dataset}: {len(X)} examples are too few to hold some out")
+    test, train = order[:n_test], order[n_test:]
+    rows, cols = args.grid
+    ekm = ExtendedKohonenMap(
+        rows,
+        cols,
+        len(INPUT_COLUMNS),
+        len(OUTPUT_COLUMNS),
+        seed=args.seed,
+        init=args.init,
+        input_names=INPUT_COLUMNS,
+        output_names=OUTPUT_COLUMNS,
+        input_units=("khepera", "khepera"),
+        output_units=("rad", "mm"),
+    )
+    print(f"training a {rows}x{cols} map on {len(train)} examples", file=sys.stderr)
+    ekm.fit(X[train], Y[train], steps=args.steps, progress=stderr_progress("training"))
+    ekm.save(args.out)
+    quality = ekm.quality(X[train], Y[train])
+    print(f"model: {args.out} ({ekm.steps_trained} steps, seed {args.seed})")
+    print(f"quantisation error (normalised): {quality.quantization_error:.4f}")
+    print(f"topographic error: {quality.topographic_error:.4f}")
+    _print_rmse("training", ekm.forward_rmse(X[train], Y[train]), ekm.output_names)
+    if n_test:
+        _print_rmse(f"held-out ({n_test})", ekm.forward_rmse(X[test], Y[test]), ekm.output_names)
+    return 0
+
+
+def _print_rmse(label: str, rmse: Any, names: tuple[str, ...]) -> None:
+    parts = ", ".join(f"{name} {value:.4g}" for name, value in zip(names, rmse, strict=True))
+    print(f"forward RMSE {label}: {parts}")

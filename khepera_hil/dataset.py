@@ -1,0 +1,189 @@
+"""The learning-by-doing dataset: one CSV row per <wheel speeds, measured displacement> example.
+
+``collect`` appends a row as soon as an example is measured (and flushes it), so an interrupted
+run loses at most the example in flight; ``resume`` continues such a file without losing or
+repeating rows. ``train`` reads the file back as ``(X, Y)`` arrays for the EKM.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import os
+from dataclasses import astuple, dataclass, fields
+from pathlib import Path
+from types import TracebackType
+
+import numpy as np
+
+INPUT_COLUMNS = ("wl", "wr")
+"""The EKM's inputs: commanded wheel speeds, Khepera units."""
+
+OUTPUT_COLUMNS = ("theta_rad", "delta_mm")
+"""The EKM's outputs: heading change and distance travelled by the axle mid-point over dt."""
+
+REQUIRED_COLUMNS = INPUT_COLUMNS + OUTPUT_COLUMNS
+"""What ``read_examples`` needs; other columns are ignored."""
+
+
+class DatasetError(ValueError):
+    """A dataset file is missing, has the wrong header, or has a bad row (named by number)."""
+
+
+@dataclass(frozen=True)
+class Example:
+    """One measured example: speeds applied for dt_s and the displacement the camera saw."""
+
+    wl: float
+    wr: float
+    theta_rad: float
+    delta_mm: float
+    dt_s: float
+    t_start_s: float
+    t_end_s: float
+    x_start_mm: float
+    y_start_mm: float
+    theta_start_rad: float
+    x_end_mm: float
+    y_end_mm: float
+    theta_end_rad: float
+
+
+COLUMNS: tuple[str, ...] = tuple(f.name for f in fields(Example))
+"""The header :class:`DatasetWriter` writes, in order."""
+
+
+def read_examples(path: str | os.PathLike[str]) -> tuple[np.ndarray, np.ndarray]:
+    """``(X, Y)``: (n, 2) wheel speeds ``(wl, wr)`` and (n, 2) ``(theta_rad, delta_mm)``."""
+    path = Path(path)
+    rows = _read_rows(path, REQUIRED_COLUMNS)
+    if not rows:
+        raise DatasetError(f"{path}: no examples (only a header)")
+    data = np.array(rows, dtype=float)
+    return data[:, :2], data[:, 2:]
+
+
+def count_examples(path: str | os.PathLike[str]) -> int:
+    """Number of complete example rows in a dataset file (0 if it does not exist)."""
+    path = Path(path)
+    if not path.exists():
+        return 0
+    return len(_read_rows(path, REQUIRED_COLUMNS, ignore_partial_last=True))
+
+
+def _read_rows(
+    path: Path, columns: tuple[str, ...], *, ignore_partial_last: bool = False
+) -> list[list[float]]:
+    """The named columns of every row as floats; DatasetError naming the first bad line."""
+    try:
+        with open(path, encoding="utf-8", newline="") as f:
+            text = f.read()
+    except FileNotFoundError as e:
+        raise DatasetError(f"{path}: no such dataset file") from e
+    except (OSError, UnicodeDecodeError) as e:
+        raise DatasetError(f"{path}: cannot read dataset ({e})") from e
+    if ignore_partial_last and text and not text.endswith("\n"):
+        text = text[: text.rfind("\n") + 1]
+    reader = csv.reader(io.StringIO(text))
+    header = next(reader, None)
+    if not header:
+        raise DatasetError(f"{path}: empty file, expected a header with {', '.join(columns)}")
+    header = [h.strip() for h in header]
+    missing = [c for c in columns if c not in header]
+    if missing:
+        raise DatasetError(f"{path}: missing column(s) {', '.join(missing)} in header {header}")
+    index = [header.index(c) for c in columns]
+    rows = []
+    for line_no, row in enumerate(reader, start=2):
+        if not row or all(not cell.strip() for cell in row):
+            continue
+        if len(row) != len(header):
+            raise DatasetError(
+                f"{path}: row {line_no} has {len(row)} fields, expected {len(header)}"
+            )
+        try:
+            values = [float(row[i]) for i in index]
+        except ValueError as e:
+            raise DatasetError(f"{path}: line {line_no}: not a number ({e})") from e
+        if not all(math.isfinite(v) for v in values):
+            raise DatasetError(f"{path}: line {line_no}: non-finite value in {columns}")
+        rows.append(values)
+    return rows
+
+
+class DatasetWriter:
+    """Appends examples to a CSV file, one flushed row each; ``resume`` continues a file.
+
+    A new file gets the header. An existing non-empty file is refused unless ``resume=True``
+    (continue it: a partial last line from an interrupted write is cut off, complete rows are
+    kept and counted) or ``overwrite=True``. ``fsync=True`` also survives power loss.
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        resume: bool = False,
+        *,
+        overwrite: bool = False,
+        fsync: bool = False,
+    ) -> None:
+        self.path = Path(path)
+        self.fsync = fsync
+        self.count = 0
+        exists = self.path.exists() and self.path.stat().st_size > 0
+        if exists and resume:
+            self._prepare_resume()
+            self._file = open(self.path, "a", encoding="utf-8", newline="")  # noqa: SIM115 (held open)
+        elif exists and not overwrite:
+            raise DatasetError(
+                f"{self.path} already exists; pass resume=True to continue it "
+                "or overwrite=True to replace it"
+            )
+        else:
+            self._file = open(self.path, "w", encoding="utf-8", newline="")  # noqa: SIM115 (held open)
+            self._write_line(COLUMNS)
+
+    def _prepare_resume(self) -> None:
+        """Check the header, cut a partial last line, count the complete rows."""
+        with open(self.path, "rb") as f:
+            data = f.read()
+        cut = data.rfind(b"\n") + 1
+        header = data[:cut].split(b"\n", 1)[0].decode("utf-8", "replace").strip().split(",")
+        if cut == 0 or header != list(COLUMNS):
+            raise DatasetError(
+                f"{self.path}: cannot resume, header is {header}, expected {list(COLUMNS)}"
+            )
+        if cut < len(data):
+            with open(self.path, "r+b") as f:
+                f.truncate(cut)
+        self.count = len(_read_rows(self.path, REQUIRED_COLUMNS))
+
+    def _write_line(self, values: tuple[object, ...]) -> None:
+        self._file.write(",".join(str(v) for v in values) + "\n")
+        self._file.flush()
+
+    def write(self, example: Example) -> None:
+        """Append one example and flush it to disk."""
+        values = astuple(example)
+        if not all(math.isfinite(float(v)) for v in values):
+            raise DatasetError(f"refusing to write a non-finite example {example}")
+        self._write_line(tuple(repr(float(v)) for v in values))
+        if self.fsync:
+            os.fsync(self._file.fileno())
+        self.count += 1
+
+    def close(self) -> None:
+        """Close the file (every row is already on disk)."""
+        self._file.close()
+
+    def __enter__(self) -> DatasetWriter:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
