@@ -127,7 +127,7 @@ def _arc_over_chord(theta_rad: float) -> float:
 
 
 def advance(pose: Pose, theta_rad: float, delta_mm: float) -> Pose:
-    """The pose after a step that turned by theta and moved the axle mid-point by the chord delta."""
+    """The pose after a step that turned by theta and moved the mid-point by the chord delta."""
     mid = pose.theta_rad + theta_rad / 2
     return Pose(
         pose.x_mm + delta_mm * math.cos(mid),

@@ -26,7 +26,7 @@ from khepera_hil.robot import (
 class KinematicRobot(Robot):
     """Differential drive integrated exactly (the protocol doc's arc), observed with noise."""
 
-    pose: Pose = Pose(500.0, 375.0, 0.0)
+    pose: Pose = field(default_factory=lambda: Pose(500.0, 375.0, 0.0))
     axle_mm: float = 53.0
     wheel_factor: tuple[float, float] = (1.0, 1.0)
     speed_noise: float = 0.0

@@ -1,4 +1,4 @@
-"""Go-to-target control: every mode, the 2phi rule, adaptation, safety stops, the analytic baseline."""
+"""Go-to-target control: modes, the 2phi rule, adaptation, safety stops, the analytic baseline."""
 
 from __future__ import annotations
 

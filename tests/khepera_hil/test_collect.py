@@ -1,0 +1,71 @@
+"""Learning by doing: random speeds, camera-measured displacement, walls, resume, lost frames."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from kinematic_robot import KinematicRobot
+
+from khepera_hil.collect import CollectConfig, CollectError, collect, parse_speeds
+from khepera_hil.control import AnalyticSteering
+from khepera_hil.dataset import DatasetWriter, read_examples
+from khepera_hil.robot import LinkError, Pose, WheelSpeeds
+
+
+def test_parse_speeds():
+    assert parse_speeds("0:5") == (0, 5) and parse_speeds("-3:3") == (-3, 3)
+    for bad in ("5:0", "0-5", "0:200", ""):
+        with pytest.raises(ValueError, match="speeds"):
+            parse_speeds(bad)
+
+
+def test_examples_measure_what_the_speeds_do_and_the_robot_stays_in(tmp_path):
+    robot = KinematicRobot(seed=1)
+    poses = []
+    sleep = robot.clock.sleep
+    robot.clock.sleep = lambda dt: (sleep(dt), poses.append(robot.true_pose()))
+    with DatasetWriter(tmp_path / "d.csv") as writer:
+        stats = collect(robot, writer, CollectConfig(n=300, seed=1))
+    X, Y = read_examples(tmp_path / "d.csv")
+    assert stats.recorded == 300 and len(X) == 300 and stats.recoveries >= 1
+    assert set(np.unique(X)) <= set(range(6)) and len({tuple(x) for x in X}) > 30
+    expected = np.array([AnalyticSteering().kinematics(left, right) for left, right in X])
+    assert np.abs(Y[:, 0] - expected[:, 0]).max() < 0.03  # camera noise only
+    assert np.abs(Y[:, 1] - expected[:, 1]).max() < 3.5  # 0.5 mm camera sigma per axis
+    assert min(min(p.x_mm, p.y_mm, 1000 - p.x_mm, 750 - p.y_mm) for p in poses) > 40.0
+    assert robot.commands[-1] == WheelSpeeds(0, 0)
+
+
+def test_frames_without_the_robot_are_discarded_and_counted(tmp_path):
+    robot = KinematicRobot(lost_steps=frozenset({3, 4, 9}), seed=2)
+    with DatasetWriter(tmp_path / "d.csv") as writer:
+        stats = collect(robot, writer, CollectConfig(n=20, seed=2))
+    assert stats.recorded == 20 and stats.discarded == 3
+    assert len(read_examples(tmp_path / "d.csv")[0]) == 20
+
+
+def test_robot_lost_for_good_stops_collection(tmp_path):
+    robot = KinematicRobot(lost_steps=frozenset(range(5, 1000)), seed=2)
+    with DatasetWriter(tmp_path / "d.csv") as writer, pytest.raises(CollectError, match="not seen"):
+        collect(robot, writer, CollectConfig(n=20, max_lost=5))
+    assert robot.commands[-1] == WheelSpeeds(0, 0)
+
+
+def test_resume_continues_without_losing_or_repeating_rows(tmp_path):
+    path = tmp_path / "d.csv"
+    robot = KinematicRobot(fail_after_commands=40, seed=3)
+    with DatasetWriter(path) as writer, pytest.raises(LinkError):
+        collect(robot, writer, CollectConfig(n=100, seed=3))
+    first = path.read_text().splitlines()
+    assert robot.commands[-1] == WheelSpeeds(0, 0)
+    with open(path, "a") as f:
+        f.write("3.0,2.0,0.1")  # a row cut off mid-write by the interruption
+    done = len(first) - 1
+    robot = KinematicRobot(pose=Pose(400.0, 300.0, 1.0), seed=4)
+    with DatasetWriter(path, resume=True) as writer:
+        assert writer.count == done
+        stats = collect(robot, writer, CollectConfig(n=100, seed=3))
+    lines = path.read_text().splitlines()
+    assert stats.recorded == 100 - done and len(lines) == 101
+    assert lines[: len(first)] == first
+    assert len(set(lines)) == len(lines)
