@@ -1,0 +1,149 @@
+"""``khepera-hil emulate``: serve an emulated Khepera on a pty until Ctrl-C or SIGTERM."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import sys
+import threading
+
+DESCRIPTION = (
+    "Start the built-in emulator on a pseudo-terminal and print its path (alone, on the first "
+    "line of stdout). Point the driver or `khepera-hil probe --port PATH` at it. Serves until "
+    "Ctrl-C or SIGTERM. Use -v to log the serial traffic."
+)
+log = logging.getLogger("khepera_hil.emulate")
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "emulate", help="serve an emulated Khepera on a pty", description=DESCRIPTION
+    )
+    p.add_argument(
+        "--baud",
+        type=int,
+        default=None,
+        help="pace the line at this baud rate (8N2, 11 bits a character); default: no pacing",
+    )
+    p.add_argument(
+        "--world",
+        metavar="FILE",
+        default=None,
+        help="world file (TOML); default: the shipped world",
+    )
+    p.add_argument(
+        "--fault",
+        metavar="SPEC",
+        default="",
+        help=(
+            "fault injection, e.g. drop=0.05,garbage=0.02,late=0.02,split=0.1,"
+            "merge=0.05,reset=0.01,corrupt=0.02,seed=1 (also late_s, split_gap_s)"
+        ),
+    )
+    p.add_argument(
+        "--time-scale",
+        type=float,
+        default=1.0,
+        metavar="K",
+        help="world time runs K times faster than wall time (default 1)",
+    )
+    p.add_argument(
+        "--firmware-delay",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="seconds the robot takes before answering (default 0)",
+    )
+    p.add_argument(
+        "--camera-port",
+        type=int,
+        default=None,
+        metavar="PORT",
+        help="also serve the synthetic overhead camera as MJPEG on http://127.0.0.1:PORT/",
+    )
+    p.add_argument(
+        "-v",
+        "--verbose",
+        action="count",
+        default=argparse.SUPPRESS,
+        help="log the serial traffic (stderr)",
+    )
+    p.set_defaults(func=run, parser=p)
+
+
+def run(args: argparse.Namespace) -> int:
+    from khepera_hil.clock import WallClock
+    from sim.emulator import Emulator
+    from sim.faults import FaultConfig, FaultSpecError
+    from sim.world import World, load_world
+
+    parser: argparse.ArgumentParser = args.parser
+    if args.baud is not None and args.baud <= 0:
+        parser.error(f"--baud must be positive, got {args.baud}")
+    if args.time_scale <= 0:
+        parser.error(f"--time-scale must be positive, got {args.time_scale}")
+    if args.firmware_delay < 0:
+        parser.error(f"--firmware-delay must not be negative, got {args.firmware_delay}")
+    try:
+        faults = FaultConfig.parse(args.fault)
+    except FaultSpecError as e:
+        parser.error(f"--fault: {e}")
+    world = World(load_world(args.world), WallClock(scale=args.time_scale))
+    stop = _stop_on_signals()
+    with Emulator(
+        world, baud=args.baud, firmware_delay_s=args.firmware_delay, faults=faults
+    ) as emu:
+        camera = _serve_camera(world, args.camera_port) if args.camera_port is not None else None
+        try:
+            print(emu.port, flush=True)
+            _describe(args, emu.port)
+            while not stop.wait(0.2):
+                pass
+        finally:
+            if camera is not None:
+                camera.close()
+    print(f"khepera-hil emulate: stopped ({stop.reason}); motors stopped", file=sys.stderr)
+    if faults.active:
+        print(f"khepera-hil emulate: faults injected: {dict(emu.faults.counts)}", file=sys.stderr)
+    return 0
+
+
+class _StopEvent(threading.Event):
+    reason = ""
+
+
+def _stop_on_signals() -> _StopEvent:
+    """An event set by SIGINT or SIGTERM, so the main thread leaves cleanly."""
+    stop = _StopEvent()
+
+    def handler(signum: int, _frame) -> None:
+        stop.reason = signal.Signals(signum).name
+        stop.set()
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, handler)
+    return stop
+
+
+def _serve_camera(world, port: int):
+    """The synthetic camera over MJPEG on 127.0.0.1:PORT (camera helper's sim.mjpeg)."""
+    from sim.mjpeg import MjpegServer
+
+    from sim.camera import SyntheticCamera
+
+    server = MjpegServer(SyntheticCamera(world), port)
+    if hasattr(server, "start"):
+        server.start()
+    log.warning("camera: MJPEG on http://127.0.0.1:%d/", port)
+    return server
+
+
+def _describe(args: argparse.Namespace, port: str) -> None:
+    pacing = f"{args.baud} baud" if args.baud else "no pacing"
+    print(
+        f"khepera-hil emulate: serving on {port} ({pacing}, time x{args.time_scale:g}"
+        f"{', faults ' + args.fault if args.fault else ''}); Ctrl-C to stop",
+        file=sys.stderr,
+        flush=True,
+    )

@@ -1,0 +1,153 @@
+"""The Emulator wiring (both transports, simulated time) and the ``khepera-hil emulate`` command."""
+
+from __future__ import annotations
+
+import os
+import selectors
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import serial
+
+from drivers.protocol import decode_reply
+from khepera_hil.clock import SimClock
+from sim.emulator import Emulator
+from sim.faults import FaultConfig
+from sim.world import World, load_world
+
+
+def open_port(url: str, timeout: float = 1.0) -> serial.SerialBase:
+    return serial.serial_for_url(url, 9600, timeout=timeout)
+
+
+def ask(port: serial.SerialBase, line: bytes) -> bytes:
+    port.write(line)
+    return port.read_until(b"\r\n")
+
+
+@pytest.mark.parametrize("transport", ["pty", "inprocess"])
+def test_drive_in_simulated_time_then_close_stops_the_motors(transport):
+    clock = SimClock()
+    world = World(load_world(), clock)
+    with Emulator(world, transport=transport) as emu:
+        assert emu.world is world
+        assert emu.port.startswith("/dev/pts/" if transport == "pty" else "emulator://")
+        with open_port(emu.port) as port:
+            assert ask(port, b"D,10,10\n") == b"d\r\n"
+            clock.sleep(2.0)
+            left, right = decode_reply(ask(port, b"H\n"), "H")
+            assert abs(left - 2000) <= 2 and abs(right - 2000) <= 2
+    assert emu.closed and world.measured_speed() == (0, 0)
+    emu.close()  # idempotent
+
+
+def test_inprocess_names_are_distinct_and_released():
+    world = World(load_world(), SimClock())
+    with Emulator(world, transport="inprocess") as a, Emulator(world, transport="inprocess") as b:
+        assert a.port != b.port
+    with pytest.raises(serial.SerialException):
+        open_port(a.port)
+    with Emulator(world, transport="inprocess", name="bench") as named:
+        assert named.port == "emulator://bench"
+
+
+def test_faults_and_delay_are_wired():
+    world = World(load_world(), SimClock())
+    faults = FaultConfig(drop=1.0)
+    with Emulator(world, transport="inprocess", faults=faults) as emu:
+        with open_port(emu.port, timeout=0.05) as port:
+            assert ask(port, b"B\n") == b""
+        assert emu.faults.counts["drop"] == 1
+    with Emulator(world, firmware_delay_s=0.1, baud=38400) as emu, open_port(emu.port) as port:
+        t0 = time.monotonic()
+        assert ask(port, b"B\n") == b"b,5.02,5.01\r\n"
+        assert time.monotonic() - t0 >= 0.1 + 15 * 11 / 38400
+        assert emu.baud == 38400
+
+
+def test_bad_arguments():
+    world = World(load_world(), SimClock())
+    with pytest.raises(ValueError, match="transport"):
+        Emulator(world, transport="tcp")
+    with pytest.raises(ValueError, match="pty"):
+        Emulator(world, transport="inprocess", baud=9600)
+
+
+def test_default_world_runs_in_wall_time():
+    with Emulator(transport="inprocess") as emu:
+        assert not emu.world.clock.simulated
+
+
+# --- khepera-hil emulate ---
+
+
+def start_cli(*args: str) -> tuple[subprocess.Popen, str]:
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "khepera_hil", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    sel = selectors.DefaultSelector()
+    sel.register(proc.stdout, selectors.EVENT_READ)
+    if not sel.select(timeout=20):
+        proc.kill()
+        pytest.fail(f"no pty path printed; stderr: {proc.stderr.read()}")
+    return proc, proc.stdout.readline().strip()
+
+
+def stop_cli(proc: subprocess.Popen, sig: int) -> tuple[int, str]:
+    proc.send_signal(sig)
+    try:
+        _, err = proc.communicate(timeout=10)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        raise
+    return proc.returncode, err
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_emulate_prints_the_pty_serves_and_exits_cleanly(sig):
+    proc, path = start_cli("-v", "emulate", "--time-scale", "10", "--baud", "38400")
+    try:
+        assert path.startswith("/dev/pts/") and os.path.exists(path)
+        with serial.Serial(path, 38400, timeout=2) as port:
+            assert ask(port, b"B\n") == b"b,5.02,5.01\r\n"
+            ask(port, b"D,10,10\n")
+            time.sleep(0.2)  # two seconds of world time
+            left, _ = decode_reply(ask(port, b"H\n"), "H")
+        assert 1500 <= left <= 4000
+    finally:
+        code, err = stop_cli(proc, sig)
+    assert code == 0
+    assert f"stopped ({signal.Signals(sig).name})" in err
+    assert "b'B'" in err  # -v logs the traffic
+
+
+def test_emulate_with_faults_reports_them():
+    proc, path = start_cli("emulate", "--fault", "garbage=1.0,seed=3")
+    try:
+        with serial.Serial(path, timeout=0.3) as port:
+            port.write(b"B\n")
+            time.sleep(0.1)
+            assert port.read(100).endswith(b"b,5.02,5.01\r\n")
+    finally:
+        code, err = stop_cli(proc, signal.SIGTERM)
+    assert code == 0 and "'garbage': 1" in err
+
+
+@pytest.mark.parametrize(
+    ("args", "word"),
+    [(["--fault", "lose=1"], "lose"), (["--baud", "0"], "baud"), (["--time-scale", "-1"], "scale")],
+)
+def test_emulate_rejects_bad_arguments(args, word):
+    done = subprocess.run(
+        [sys.executable, "-m", "khepera_hil", "emulate", *args],
+        capture_output=True,
+        text=True,
+        timeout=20,
+    )
+    assert done.returncode == 2 and word in done.stderr and done.stdout == ""

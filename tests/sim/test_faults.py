@@ -1,0 +1,173 @@
+"""Fault injection: the spec string, each kind's effect, seeding, and every kind over a pty."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+import serial
+
+from drivers.protocol import BANNER_LINES
+from khepera_hil.clock import SimClock
+from sim.emulator import Emulator
+from sim.faults import FAULT_KINDS, Chunk, FaultConfig, FaultInjector, FaultSpecError
+from sim.world import World, load_world
+
+REPLY = b"n,1,2,3,4,5,6,7,8\r\n"
+
+
+def test_parse_a_full_spec():
+    cfg = FaultConfig.parse(
+        "drop=0.05,garbage=0.02,late=0.02,split=0.1,merge=0.05,reset=0.01,corrupt=0.02,seed=7,late_s=0.3"
+    )
+    assert (cfg.drop, cfg.garbage, cfg.late, cfg.split) == (0.05, 0.02, 0.02, 0.1)
+    assert (cfg.merge, cfg.reset, cfg.corrupt, cfg.seed, cfg.late_s) == (0.05, 0.01, 0.02, 7, 0.3)
+    assert cfg.active and not FaultConfig.parse("").active
+
+
+@pytest.mark.parametrize(
+    ("spec", "word"),
+    [("drop", "NAME=VALUE"), ("lose=0.1", "lose"), ("drop=lots", "lots"), ("drop=1.5", "drop"),
+     ("late_s=-1", "late_s"), ("seed=0.5", "seed")],
+)  # fmt: skip
+def test_bad_specs_name_what_is_wrong(spec, word):
+    with pytest.raises(FaultSpecError, match=word):
+        FaultConfig.parse(spec)
+
+
+def shaped(kind: str, reply: bytes = REPLY, **extra) -> tuple[list[Chunk], FaultInjector]:
+    injector = FaultInjector(FaultConfig(**{kind: 1.0}, **extra))
+    return injector.shape(reply), injector
+
+
+def test_no_faults_passes_replies_unchanged():
+    injector = FaultInjector()
+    assert injector.shape(REPLY) == [Chunk(REPLY, 0.0)] and not injector.reset_now()
+    assert injector.shape(b"") == []
+
+
+def test_drop():
+    chunks, inj = shaped("drop")
+    assert chunks == [] and inj.counts["drop"] == 1
+
+
+def test_garbage_comes_before_the_intact_reply():
+    chunks, _ = shaped("garbage", garbage_max=5)
+    (chunk,) = chunks
+    assert chunk.data.endswith(REPLY) and 1 <= len(chunk.data) - len(REPLY) <= 5
+
+
+def test_late():
+    chunks, _ = shaped("late", late_s=0.25)
+    assert chunks == [Chunk(REPLY, 0.25)]
+
+
+def test_split_in_two_pieces_with_a_gap():
+    chunks, _ = shaped("split", split_gap_s=0.03)
+    first, second = chunks
+    assert first.data + second.data == REPLY and first.data and second.data
+    assert second.delay_s - first.delay_s == pytest.approx(0.03)
+
+
+def test_merge_holds_the_reply_until_the_next_one():
+    injector = FaultInjector(FaultConfig(merge=1.0))
+    assert injector.shape(REPLY) == []
+    injector.config = FaultConfig()  # let the next one through
+    assert injector.shape(b"d\r\n") == [Chunk(REPLY + b"d\r\n", 0.0)]
+
+
+def test_corrupt_changes_exactly_one_byte_and_keeps_the_terminator():
+    for seed in range(50):
+        (chunk,), _ = shaped("corrupt", seed=seed)
+        diff = [i for i, (a, b) in enumerate(zip(chunk.data, REPLY, strict=True)) if a != b]
+        assert len(diff) == 1 and diff[0] < len(REPLY) - 2
+        assert chunk.data[diff[0]] not in (10, 13)
+
+
+def test_reset_decision():
+    assert FaultInjector(FaultConfig(reset=1.0)).reset_now()
+
+
+def test_seeded_and_rates_match_probabilities():
+    cfg = FaultConfig(drop=0.2, split=0.3, seed=42)
+    a, b = FaultInjector(cfg), FaultInjector(cfg)
+    assert [a.shape(REPLY) for _ in range(2000)] == [b.shape(REPLY) for _ in range(2000)]
+    assert 0.17 * 2000 <= a.counts["drop"] <= 0.23 * 2000
+    # split is only drawn for the replies that were not dropped
+    kept = 2000 - a.counts["drop"]
+    assert 0.26 * kept <= a.counts["split"] <= 0.34 * kept
+
+
+# --- every fault kind over a real pty ---
+
+
+@pytest.fixture
+def world() -> World:
+    return World(load_world(), SimClock())
+
+
+def transact(port: serial.Serial, command: bytes, wait_s: float = 0.15) -> bytes:
+    port.write(command)
+    time.sleep(wait_s)
+    return port.read(port.in_waiting)
+
+
+def faulty(world: World, kind: str, **extra) -> Emulator:
+    return Emulator(world, faults=FaultConfig(**{kind: 1.0}, **extra))
+
+
+def test_pty_drop(world):
+    with faulty(world, "drop") as emu, serial.Serial(emu.port, timeout=0) as port:
+        assert transact(port, b"B\n") == b""
+        assert emu.faults.counts["drop"] == 1
+
+
+def test_pty_garbage(world):
+    with faulty(world, "garbage") as emu, serial.Serial(emu.port, timeout=0) as port:
+        got = transact(port, b"B\n")
+        assert got.endswith(b"b,5.02,5.01\r\n") and len(got) > 13
+
+
+def test_pty_late(world):
+    with faulty(world, "late", late_s=0.3) as emu, serial.Serial(emu.port, timeout=1) as port:
+        t0 = time.monotonic()
+        port.write(b"B\n")
+        assert port.read_until(b"\n") == b"b,5.02,5.01\r\n"
+        assert 0.28 <= time.monotonic() - t0 < 0.8
+
+
+def test_pty_split(world):
+    with faulty(world, "split", split_gap_s=0.1) as emu, serial.Serial(emu.port, timeout=0) as port:
+        first = transact(port, b"B\n", wait_s=0.05)
+        time.sleep(0.15)
+        second = port.read(100)
+        assert first and second and first + second == b"b,5.02,5.01\r\n"
+
+
+def test_pty_merge(world):
+    with faulty(world, "merge") as emu, serial.Serial(emu.port, timeout=0) as port:
+        assert transact(port, b"B\n") == b""
+        emu.faults.config = FaultConfig()
+        assert transact(port, b"D,0,0\n") == b"b,5.02,5.01\r\nd\r\n"
+
+
+def test_pty_reset_prints_the_banner_and_stops_the_motors(world):
+    with Emulator(world) as emu, serial.Serial(emu.port, timeout=0) as port:
+        assert transact(port, b"D,20,20\n") == b"d\r\n"
+        emu.faults.config = FaultConfig(reset=1.0)
+        banner = transact(port, b"E\n")
+        assert banner.decode().splitlines() == list(BANNER_LINES)
+        assert world.measured_speed() == (0, 0) and emu.device.resets == 1
+
+
+def test_pty_corrupt(world):
+    with faulty(world, "corrupt", seed=3) as emu, serial.Serial(emu.port, timeout=0) as port:
+        got = transact(port, b"B\n")
+        assert len(got) == 13 and got != b"b,5.02,5.01\r\n" and got.endswith(b"\r\n")
+
+
+def test_every_kind_is_covered():
+    names = {
+        n.removeprefix("test_pty_").split("_")[0] for n in globals() if n.startswith("test_pty_")
+    }
+    assert names == set(FAULT_KINDS)

@@ -1,0 +1,164 @@
+"""The pty transport: every command byte-exact, reopening, baud pacing, firmware delay."""
+
+from __future__ import annotations
+
+import itertools
+import os
+import time
+
+import pytest
+import serial
+
+from drivers.protocol import COMMANDS, decode_reply
+from khepera_hil.clock import SimClock
+from sim.device import KheperaDevice
+from sim.link import DeviceLink
+from sim.pty import PtyTransport, char_time_s
+from sim.world import World, load_world
+
+COMMAND_LINES = {
+    "A": b"A,3800,800,100", "B": b"B", "C": b"C,100,-100", "D": b"D,5,-5", "E": b"E",
+    "F": b"F,3000,20,4000", "G": b"G,7,8", "H": b"H", "I": b"I,2", "J": b"J,20,64,20,64",
+    "K": b"K", "L": b"L,0,2", "N": b"N", "O": b"O", "P": b"P,100,-100", "R": b"R,3",
+    "T": b"T,1,B", "W": b"W,42,3",
+}  # fmt: skip
+
+
+@pytest.fixture
+def device() -> KheperaDevice:
+    return KheperaDevice(World(load_world(), SimClock()), turrets={1: lambda cmd: "b,1.0"})
+
+
+@pytest.fixture
+def pty(device):
+    transport = PtyTransport(DeviceLink(device))
+    yield transport
+    transport.close()
+
+
+def open_port(path: str, timeout: float = 1.0) -> serial.Serial:
+    return serial.Serial(path, 9600, stopbits=serial.STOPBITS_TWO, timeout=timeout)
+
+
+def test_slave_is_a_pty_device(pty):
+    assert pty.path.startswith("/dev/pts/") and os.path.exists(pty.path)
+
+
+@pytest.mark.parametrize("terminator", [b"\n", b"\r", b"\r\n"])
+def test_every_command_over_the_pty(pty, terminator):
+    assert set(COMMAND_LINES) == set(COMMANDS)
+    with open_port(pty.path) as port:
+        for letter, line in COMMAND_LINES.items():
+            port.write(line + terminator)
+            reply = port.read_until(b"\r\n")
+            assert reply[:1] == letter.lower().encode() and reply.endswith(b"\r\n"), reply
+            if letter not in "BT":
+                decode_reply(reply, letter)
+        # nothing extra: no echo, no doubled replies from the CR LF's empty second line
+        time.sleep(0.05)
+        assert port.in_waiting == 0
+
+
+def test_raw_mode_on_both_ends_keeps_bytes_exact(pty):
+    with open_port(pty.path) as port:
+        port.write(b"W,13,0\rW,10,1\rR,0\rR,1\rX\r")
+        expected = b"w\r\nw\r\nr,13\r\nr,10\r\nz,Command not found\r\n"
+        assert port.read(len(expected)) == expected
+
+
+def test_client_can_close_and_reopen(pty):
+    for _ in range(3):
+        with open_port(pty.path) as port:
+            port.write(b"B\n")
+            assert port.read_until(b"\r\n") == b"b,5.02,5.01\r\n"
+    port = open_port(pty.path)
+    port.write(b"D,1,1\n")
+    port.close()  # gone before the reply was read
+    time.sleep(0.05)
+    with open_port(pty.path) as port:
+        port.reset_input_buffer()
+        port.write(b"E\n")
+        assert port.read_until(b"\r\n") == b"e,1,1\r\n"
+
+
+def test_closing_the_transport_hangs_up_the_client(device):
+    transport = PtyTransport(DeviceLink(device))
+    port = open_port(transport.path, timeout=0.5)
+    transport.close()
+    with pytest.raises(serial.SerialException):
+        port.write(b"B\n")
+        port.read(1)
+    port.close()
+
+
+def test_output_pacing_at_9600_baud(device):
+    transport = PtyTransport(DeviceLink(device), baud=9600)
+    try:
+        with open_port(transport.path) as port:
+            ct = char_time_s(9600)
+            times = []
+            for _ in range(5):
+                t0 = time.monotonic()
+                port.write(b"N\n")
+                reply = port.read_until(b"\r\n")
+                times.append(time.monotonic() - t0)
+            wire = (2 + len(reply)) * ct
+            assert wire <= min(times) and sorted(times)[2] < 1.3 * wire
+    finally:
+        transport.close()
+
+
+def test_input_is_accepted_no_faster_than_the_baud_rate(device):
+    link = DeviceLink(device)
+    seen: list[float] = []
+    receive = link.receive
+
+    def stamped(data: bytes):
+        seen.append(time.monotonic())
+        return receive(data)
+
+    link.receive = stamped
+    transport = PtyTransport(link, baud=9600)
+    try:
+        with open_port(transport.path) as port:
+            burst = b"D,10,10\n" * 12  # 96 characters written at once: 110 ms on the wire
+            t0 = time.monotonic()
+            port.write(burst)
+            replies = port.read(3 * 12)
+            elapsed = time.monotonic() - t0
+        ct = char_time_s(9600)
+        assert replies == b"d\r\n" * 12
+        assert elapsed >= len(burst) * ct
+        gaps = [b - a for a, b in itertools.pairwise(seen)]
+        assert min(gaps) >= 8 * ct * 0.95
+    finally:
+        transport.close()
+
+
+def test_serial_tool_changes_the_pacing(device):
+    transport = PtyTransport(DeviceLink(device), baud=9600)
+    device.on_serial = lambda baud: setattr(transport, "baud", baud)
+    try:
+        with open_port(transport.path) as port:
+            port.write(b"serial 38400\n")
+            assert port.read_until(b"\r\n") == b"Serial speed 38400\r\n"
+            assert transport.char_time_s == pytest.approx(11 / 38400)
+    finally:
+        transport.close()
+
+
+def test_firmware_delay(device):
+    transport = PtyTransport(DeviceLink(device, firmware_delay_s=0.1))
+    try:
+        with open_port(transport.path) as port:
+            t0 = time.monotonic()
+            port.write(b"B\n")
+            assert port.read_until(b"\r\n") == b"b,5.02,5.01\r\n"
+            assert 0.1 <= time.monotonic() - t0 < 0.4
+    finally:
+        transport.close()
+
+
+def test_bad_baud_is_refused(device):
+    with pytest.raises(ValueError, match="baud"):
+        PtyTransport(DeviceLink(device), baud=0)
