@@ -184,6 +184,45 @@ class ExtendedKohonenMap:
         diff = self._grid[:, None, :] - self._grid[None, :, :]
         self._grid_d2 = (diff**2).sum(-1).astype(np.intp)
 
+    @classmethod
+    def from_weights(
+        cls,
+        rows: int,
+        cols: int,
+        fan_in: Any,
+        fan_out: Any,
+        *,
+        in_scale: Any = None,
+        out_scale: Any = None,
+        in_offset: Any = None,
+        out_offset: Any = None,
+        **kwargs: Any,
+    ) -> ExtendedKohonenMap:
+        """A ready map from given weights (data units); no scales means no normalisation."""
+        fan_in, fan_out = np.asarray(fan_in, float), np.asarray(fan_out, float)
+        if fan_in.ndim != 2 or fan_out.ndim != 2:
+            raise ShapeError("fan_in and fan_out must be 2-D (neurons, components)")
+        ekm = cls(rows, cols, fan_in.shape[1], fan_out.shape[1], **kwargs)
+        if len(fan_in) != ekm.size or len(fan_out) != ekm.size:
+            raise ShapeError(
+                f"{rows}x{cols} map needs {ekm.size} neurons, got {len(fan_in)} fan-in "
+                f"and {len(fan_out)} fan-out rows"
+            )
+        for name, value, default in (
+            ("_in_scale", in_scale, 1.0),
+            ("_out_scale", out_scale, 1.0),
+            ("_in_offset", in_offset, 0.0),
+            ("_out_offset", out_offset, 0.0),
+        ):
+            dim = ekm.in_dim if "_in" in name else ekm.out_dim
+            array = np.broadcast_to(np.asarray(default if value is None else value, float), (dim,))
+            if "scale" in name and np.any(array <= 0):
+                raise ValueError(f"{name[1:]} must be > 0, got {array}")
+            setattr(ekm, name, array.copy())
+        ekm._fan_in, ekm._fan_out = ekm._norm_in(fan_in), ekm._norm_out(fan_out)
+        ekm.fitted = True
+        return ekm
+
     # ---- structure -------------------------------------------------------------------------
 
     @property
@@ -571,7 +610,7 @@ class ExtendedKohonenMap:
             )
         except ModelFileError:
             raise
-        except (json.JSONDecodeError, KeyError, TypeError, ValueError) as e:
+        except (json.JSONDecodeError, KeyError, TypeError, ValueError, AttributeError) as e:
             raise ModelFileError(f"{path}: bad model metadata ({type(e).__name__}: {e})") from e
         expected = {
             "fan_in": (ekm.size, ekm.in_dim),
