@@ -13,7 +13,7 @@ import math
 import threading
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING, Protocol
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
@@ -22,7 +22,7 @@ from khepera_hil.robot import CameraError, Frame, FrameSource, Point, Pose
 from vision.markers import MarkerLayout, aruco_dictionary, marker_image
 
 if TYPE_CHECKING:
-    from khepera_hil.clock import Clock
+    from sim.world import World
 
 QUIET_CELLS = 1
 """White quiet zone around every printed marker, in marker cells (the sheet prints the same)."""
@@ -43,20 +43,8 @@ LAMP_RADIUS_MM = 12.0
 LAMP_GLOW_SIGMA_MM = 45.0
 LAMP_GLOW_LEVELS = 55.0
 WALL_THICKNESS_MM = 8.0
-BODY_RADIUS_MM = 27.5  # Khepera's 55 mm body (drawing only; the world owns the physics)
+BODY_RADIUS_MM = 27.5  # Khepera's 55 mm body, when there is no world to ask
 FLOOR_TEXELS_PER_MM = 1.0
-
-
-class WorldView(Protocol):
-    """What the camera reads from :class:`sim.world.World` (so it can render any such object)."""
-
-    clock: Clock
-    target: Point | None
-
-    def pose(self) -> Pose: ...
-    def velocity(self) -> tuple[float, float]: ...
-    def lamp_positions(self) -> list[Point]: ...
-    def obstacle_outlines(self) -> list[np.ndarray]: ...
 
 
 @dataclass(frozen=True)
@@ -134,10 +122,12 @@ class SyntheticCamera(FrameSource):
 
     def __init__(
         self,
-        world: WorldView | None = None,
+        world: World | None = None,
         config: CameraConfig = CameraConfig(),
         layout: MarkerLayout = MarkerLayout(),  # noqa: B008 (frozen dataclass)
     ) -> None:
+        if world is not None:
+            _check_arena(world, layout)
         self.world = world
         self.layout = layout
         self._lock = threading.RLock()
@@ -408,7 +398,9 @@ class SyntheticCamera(FrameSource):
         """The robot's body (a cylinder) with its marker card on top, supersampled then reduced."""
         z_top, rid = self.layout.robot_height_mm, self.layout.robot_id
         centre = pose.point
-        circle = _circle(centre, BODY_RADIUS_MM)
+        world = self.world
+        radius = world.config.robot.body_radius_mm if world is not None else BODY_RADIUS_MM
+        circle = _circle(centre, radius)
         base, top = self._to_canvas(circle, 0.0), self._to_canvas(circle, z_top)
         card = self._card_canvas(rid, centre, pose.theta_rad, z_top)
         roi = self._roi(np.vstack([base, top, card]), pad)
@@ -505,7 +497,7 @@ class SyntheticCamera(FrameSource):
         seed = int(np.random.SeedSequence([self.config.seed, n]).generate_state(1)[0] & 0x7FFFFFFF)
         cv2.setRNGSeed(seed)
         noise = np.empty(image.shape, np.int16)
-        cv2.randn(noise, 0.0, float(sigma))
+        cv2.randn(noise.reshape(image.shape[0], -1), 0.0, float(sigma))  # one channel: all get it
         return cv2.add(image, noise, dtype=cv2.CV_8U)
 
 
@@ -663,6 +655,16 @@ def line_kernel(length_px: float, direction: np.ndarray) -> np.ndarray:
         kernel[iy + 1, ix] += (1 - fx) * fy
         kernel[iy + 1, ix + 1] += fx * fy
     return kernel / kernel.sum()
+
+
+def _check_arena(world: World, layout: MarkerLayout) -> None:
+    """The corner markers must sit at the world's arena corners."""
+    w, h = world.config.arena_w_mm, world.config.arena_h_mm
+    if (w, h) != (layout.arena_w_mm, layout.arena_h_mm):
+        raise ValueError(
+            f"marker layout arena {layout.arena_w_mm:g}x{layout.arena_h_mm:g} mm differs from the "
+            f"world's {w:g}x{h:g} mm; pass layout.with_arena('{w:g}x{h:g}')"
+        )
 
 
 def _layout_ids(layout: MarkerLayout) -> list[int]:
