@@ -1,0 +1,515 @@
+"""Camera calibration: lens intrinsics from ChArUco views, and the image-to-floor mapping.
+
+Intrinsics are stored in OpenCV's own FileStorage format (YAML, JSON or XML by extension, nodes
+``camera_matrix``, ``distortion_coefficients``, ``image_width``, ``image_height``, as OpenCV's
+calibration sample writes them), so files from other OpenCV tools load too.
+
+The floor mapping comes from the four corner markers (16 marker corners, least squares) and is a
+full camera pose, so a point seen at any height above the floor (the robot's marker) is found by
+intersecting its ray with that plane. Without intrinsics the camera is assumed to be an ideal
+pinhole whose focal length is estimated from the view: the parallax correction is approximate.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from vision.markers import MarkerLayout, aruco_dictionary
+
+FILE_SUFFIXES = (".yaml", ".yml", ".json", ".xml")
+DIST_COEFF_COUNTS = (4, 5, 8, 12, 14)
+
+
+class CalibrationError(ValueError):
+    """A calibration file, board or fit is unusable; the message says what and where."""
+
+
+@dataclass(frozen=True)
+class Intrinsics:
+    """A camera's pinhole matrix and lens distortion, for images of the given size."""
+
+    camera_matrix: np.ndarray
+    dist_coeffs: np.ndarray
+    image_width: int
+    image_height: int
+
+    def __post_init__(self) -> None:
+        k = np.asarray(self.camera_matrix, dtype=np.float64)
+        d = np.asarray(self.dist_coeffs, dtype=np.float64).reshape(-1)
+        if k.shape != (3, 3) or not np.all(np.isfinite(k)) or k[0, 0] <= 0 or k[1, 1] <= 0:
+            raise CalibrationError(f"camera_matrix must be a 3x3 matrix with fx, fy > 0, got {k}")
+        if d.size not in DIST_COEFF_COUNTS or not np.all(np.isfinite(d)):
+            raise CalibrationError(
+                f"distortion_coefficients must hold one of {DIST_COEFF_COUNTS} numbers, got {d}"
+            )
+        if int(self.image_width) <= 0 or int(self.image_height) <= 0:
+            raise CalibrationError(
+                f"image size must be positive, got {self.image_width}x{self.image_height}"
+            )
+        object.__setattr__(self, "camera_matrix", k)
+        object.__setattr__(self, "dist_coeffs", d.reshape(1, -1))
+        object.__setattr__(self, "image_width", int(self.image_width))
+        object.__setattr__(self, "image_height", int(self.image_height))
+
+    @property
+    def size(self) -> tuple[int, int]:
+        return self.image_width, self.image_height
+
+    def undistort(self, pixels: np.ndarray) -> np.ndarray:
+        """Distorted pixels (n,2) -> where an ideal pinhole camera with this matrix sees them."""
+        pts = np.asarray(pixels, dtype=np.float64).reshape(-1, 1, 2)
+        k = self.camera_matrix
+        return cv2.undistortPoints(pts, k, self.dist_coeffs, P=k).reshape(-1, 2)
+
+    def rays(self, pixels: np.ndarray) -> np.ndarray:
+        """Distorted pixels (n,2) -> viewing rays (n,3) in the camera frame, z = 1."""
+        pts = np.asarray(pixels, dtype=np.float64).reshape(-1, 1, 2)
+        xy = cv2.undistortPoints(pts, self.camera_matrix, self.dist_coeffs).reshape(-1, 2)
+        return np.column_stack([xy, np.ones(len(xy))])
+
+    def save(self, path: str | Path, **extra: float | int | str) -> None:
+        """Write an OpenCV FileStorage file (format by extension); ``extra`` adds scalar nodes."""
+        path = Path(path)
+        _check_suffix(path)
+        fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_WRITE)
+        if not fs.isOpened():
+            raise CalibrationError(f"cannot write intrinsics file {path}")
+        try:
+            fs.write("calibration_time", datetime.now(UTC).strftime("%a %b %d %H:%M:%S %Y"))
+            fs.write("image_width", self.image_width)
+            fs.write("image_height", self.image_height)
+            for key, value in extra.items():
+                fs.write(key, value)
+            fs.write("camera_matrix", self.camera_matrix)
+            fs.write("distortion_coefficients", self.dist_coeffs)
+        finally:
+            fs.release()
+
+    @classmethod
+    def load(cls, path: str | Path) -> Intrinsics:
+        """Read an OpenCV FileStorage intrinsics file; CalibrationError says what is wrong."""
+        path = Path(path)
+        _check_suffix(path)
+        if not path.is_file():
+            raise CalibrationError(f"intrinsics file {path} does not exist")
+        try:
+            fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+        except cv2.error as e:
+            raise CalibrationError(
+                f"intrinsics file {path} is not valid FileStorage: {_cv_msg(e)}"
+            ) from None
+        if not fs.isOpened():
+            raise CalibrationError(f"cannot read intrinsics file {path}")
+        try:
+            values = {name: _read_node(fs, name, path) for name in _NODES}
+        finally:
+            fs.release()
+        try:
+            return cls(
+                values["camera_matrix"],
+                values["distortion_coefficients"],
+                int(values["image_width"]),
+                int(values["image_height"]),
+            )
+        except CalibrationError as e:
+            raise CalibrationError(f"intrinsics file {path}: {e}") from None
+
+
+_NODES = ("camera_matrix", "distortion_coefficients", "image_width", "image_height")
+
+
+def _read_node(fs: cv2.FileStorage, name: str, path: Path) -> np.ndarray | float:
+    node = fs.getNode(name)
+    if node.empty() or node.isNone():
+        raise CalibrationError(f"intrinsics file {path} has no node {name!r}")
+    value = node.real() if node.isReal() or node.isInt() else node.mat()
+    if value is None:
+        raise CalibrationError(f"intrinsics file {path}: node {name!r} is not a matrix")
+    return value
+
+
+def _check_suffix(path: Path) -> None:
+    if path.suffix.lower() not in FILE_SUFFIXES:
+        raise CalibrationError(f"intrinsics file {path} must end in one of {FILE_SUFFIXES}")
+
+
+def _cv_msg(e: cv2.error) -> str:
+    lines = [ln for ln in str(e).splitlines() if ln.strip()]
+    return lines[-1].strip() if lines else "OpenCV error"
+
+
+# ---------------------------------------------------------------- ChArUco intrinsics
+
+
+@dataclass(frozen=True)
+class BoardSpec:
+    """A ChArUco board: squares across and down, their side, the markers' side, the dictionary.
+
+    The default dictionary differs from the arena markers', so a board left in view is never
+    mistaken for the robot.
+    """
+
+    squares_x: int = 7
+    squares_y: int = 5
+    square_mm: float = 30.0
+    marker_mm: float = 22.0
+    dictionary: str = "DICT_5X5_100"
+
+    def __post_init__(self) -> None:
+        if self.squares_x < 2 or self.squares_y < 2:
+            raise CalibrationError(f"a board needs at least 2x2 squares, got {self.label}")
+        if not 0 < self.marker_mm < self.square_mm:
+            raise CalibrationError(
+                f"markers ({self.marker_mm} mm) must be smaller than squares ({self.square_mm} mm)"
+            )
+
+    @property
+    def label(self) -> str:
+        return f"{self.squares_x}x{self.squares_y}"
+
+    def board(self) -> cv2.aruco.CharucoBoard:
+        size = (self.squares_x, self.squares_y)
+        dictionary = aruco_dictionary(MarkerLayout(dictionary=self.dictionary))
+        return cv2.aruco.CharucoBoard(size, self.square_mm, self.marker_mm, dictionary)
+
+    def image(self, px_per_mm: float = 300 / 25.4, margin_mm: float = 10.0) -> np.ndarray:
+        """The board as a grey image at ``px_per_mm`` (default 300 dpi), with a white margin."""
+        margin = round(margin_mm * px_per_mm)
+        w = round(self.squares_x * self.square_mm * px_per_mm) + 2 * margin
+        h = round(self.squares_y * self.square_mm * px_per_mm) + 2 * margin
+        return self.board().generateImage((w, h), marginSize=margin, borderBits=1)
+
+
+def parse_board(spec: str) -> tuple[int, int]:
+    """Parse ``7x5`` into (squares_x, squares_y)."""
+    m = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", spec)
+    if not m:
+        raise CalibrationError(f"board must be COLSxROWS squares, like 7x5; got {spec!r}")
+    return int(m.group(1)), int(m.group(2))
+
+
+@dataclass(frozen=True)
+class ViewVerdict:
+    """What became of one calibration view: kept or not, corners found, and why."""
+
+    accepted: bool
+    corners: int
+    reason: str
+
+
+@dataclass(frozen=True)
+class CalibrationResult:
+    """Fitted intrinsics, the RMS reprojection error in pixels, and how many views were used."""
+
+    intrinsics: Intrinsics
+    rms_px: float
+    views: int
+
+
+@dataclass
+class CharucoCalibrator:
+    """Collects ChArUco views (skipping near-duplicates) and fits the camera intrinsics."""
+
+    spec: BoardSpec = field(default_factory=BoardSpec)
+    min_corners: int = 8
+    min_motion_px: float = 15.0
+    fix_k3: bool = True
+
+    def __post_init__(self) -> None:
+        self._board = self.spec.board()
+        self._detector = cv2.aruco.CharucoDetector(self._board)
+        self._object_points: list[np.ndarray] = []
+        self._image_points: list[np.ndarray] = []
+        self._views: list[dict[int, np.ndarray]] = []
+        self._size: tuple[int, int] | None = None
+
+    @property
+    def views(self) -> int:
+        return len(self._views)
+
+    def add(self, image: np.ndarray) -> ViewVerdict:
+        """Detect the board in ``image`` and keep the view if it is good and new."""
+        grey = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+        size = (grey.shape[1], grey.shape[0])
+        if self._size is not None and size != self._size:
+            raise CalibrationError(f"view is {size[0]}x{size[1]}, earlier ones {self._size}")
+        corners, ids, _, _ = self._detector.detectBoard(grey)
+        n = 0 if ids is None else len(ids)
+        if n < self.min_corners:
+            return ViewVerdict(False, n, f"only {n} board corners (need {self.min_corners})")
+        view = dict(zip(ids.reshape(-1).tolist(), corners.reshape(-1, 2), strict=True))
+        if self._is_duplicate(view):
+            return ViewVerdict(False, n, "too close to an earlier view; move the board")
+        obj, img = self._board.matchImagePoints(corners, ids)
+        self._object_points.append(obj.astype(np.float32))
+        self._image_points.append(img.astype(np.float32))
+        self._views.append(view)
+        self._size = size
+        return ViewVerdict(True, n, "kept")
+
+    def _is_duplicate(self, view: dict[int, np.ndarray]) -> bool:
+        for old in self._views:
+            common = view.keys() & old.keys()
+            if len(common) < len(view) // 2:
+                continue
+            moved = np.mean([np.linalg.norm(view[i] - old[i]) for i in common])
+            if moved < self.min_motion_px:
+                return True
+        return False
+
+    def calibrate(self) -> CalibrationResult:
+        """Fit intrinsics to the kept views (at least 4)."""
+        if self.views < 4 or self._size is None:
+            raise CalibrationError(f"need at least 4 good board views, have {self.views}")
+        flags = cv2.CALIB_FIX_K3 if self.fix_k3 else 0
+        rms, k, d, _, _ = cv2.calibrateCamera(
+            self._object_points, self._image_points, self._size, None, None, flags=flags
+        )
+        intrinsics = Intrinsics(k, d.reshape(1, -1)[:, :5], *self._size)
+        return CalibrationResult(intrinsics, float(rms), self.views)
+
+
+# ---------------------------------------------------------------- floor mapping
+
+
+@dataclass(frozen=True)
+class FloorMapping:
+    """Image <-> floor (mm) for points at any height above the floor: the camera's pose.
+
+    ``rvec``/``tvec`` take floor millimetres to the camera frame of ``intrinsics``. Fitted
+    without intrinsics, ``intrinsics`` are an assumed distortion-free pinhole (principal point
+    at the image centre, focal length estimated from the view) and ``approximate`` is True: the
+    floor plane is still mapped by the fitted homography, but heights are only roughly right.
+    """
+
+    homography: np.ndarray
+    intrinsics: Intrinsics
+    rvec: np.ndarray
+    tvec: np.ndarray
+    rms_px: float
+    marker_ids: tuple[int, ...]
+    approximate: bool = False
+
+    @property
+    def camera_center_mm(self) -> np.ndarray:
+        """The camera's optical centre in floor coordinates (x, y, height), millimetres."""
+        rot, _ = cv2.Rodrigues(self.rvec)
+        return (-rot.T @ self.tvec).reshape(3)
+
+    def image_to_floor(self, pixels: np.ndarray, z_mm: float = 0.0) -> np.ndarray:
+        """Raw pixels (n,2) -> floor x, y (n,2) of the points at height ``z_mm`` they show."""
+        pixels = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
+        rot, _ = cv2.Rodrigues(self.rvec)
+        c = (-rot.T @ self.tvec).reshape(3)
+        rays = self.intrinsics.rays(pixels) @ rot  # each row: rot.T @ ray
+        s = (z_mm - c[2]) / rays[:, 2]
+        return c[:2] + rays[:, :2] * s[:, None]
+
+    def floor_to_image(self, points_mm: np.ndarray, z_mm: float = 0.0) -> np.ndarray:
+        """Floor x, y (n,2) at height ``z_mm`` -> raw pixels (n,2)."""
+        pts = np.asarray(points_mm, dtype=np.float64).reshape(-1, 2)
+        obj = np.column_stack([pts, np.full(len(pts), z_mm)])
+        k, d = self.intrinsics.camera_matrix, self.intrinsics.dist_coeffs
+        img, _ = cv2.projectPoints(obj, self.rvec, self.tvec, k, d)
+        return img.reshape(-1, 2)
+
+
+def corner_floor_points(layout: MarkerLayout) -> dict[int, np.ndarray]:
+    """The four floor corners (x, y) of each arena corner marker's square, by id."""
+    half = layout.corner_side_mm / 2
+    offsets = np.array([[-half, half], [half, half], [half, -half], [-half, -half]])
+    return {i: np.array([p.x_mm, p.y_mm]) + offsets for i, p in layout.corner_positions().items()}
+
+
+def fit_floor_mapping(
+    markers: Mapping[int, np.ndarray],
+    layout: MarkerLayout,
+    intrinsics: Intrinsics | None = None,
+    *,
+    image_size: tuple[int, int] | None = None,
+    max_rms_px: float = 2.0,
+) -> FloorMapping:
+    """Fit the floor mapping to the pixel corners (4,2) of at least 3 corner markers, by id.
+
+    Each marker may lie in any of its four 90° orientations. Markers that disagree with the
+    others (misdetected, moved) are dropped while more than 3 remain. Without intrinsics,
+    ``image_size`` (w, h) is needed to assume a pinhole camera (see :class:`FloorMapping`).
+    """
+    known = corner_floor_points(layout)
+    found = {i: np.asarray(c, dtype=np.float64).reshape(4, 2) for i, c in markers.items()}
+    found = {i: c for i, c in found.items() if i in known}
+    if len(found) < 3:
+        seen = sorted(found) or "none"
+        raise CalibrationError(f"need 3 of the 4 corner markers {layout.corner_ids}, saw {seen}")
+    ideal = {i: intrinsics.undistort(c) if intrinsics else c for i, c in found.items()}
+    pairs = _match_corners(ideal, known, layout.corner_side_mm)
+    while True:
+        h, per_marker = _fit_homography(ideal, pairs, known)
+        worst = max(per_marker, key=per_marker.get)
+        if per_marker[worst] <= max_rms_px:
+            break
+        if len(pairs) <= 3:
+            raise CalibrationError(
+                f"corner markers disagree: marker {worst} is {per_marker[worst]:.1f} px off"
+            )
+        del pairs[worst]
+    ids = tuple(sorted(pairs))
+    rms = float(np.sqrt(np.mean([per_marker[i] ** 2 for i in ids])))
+    camera = intrinsics
+    if camera is None:
+        if image_size is None:
+            raise CalibrationError("without intrinsics the image size is needed")
+        camera = assumed_pinhole(h, image_size)
+    obj = np.concatenate([np.column_stack([known[i][pairs[i]], np.zeros(4)]) for i in ids])
+    img = np.concatenate([found[i] for i in ids])
+    rvec, tvec = _camera_pose(obj, img, camera)
+    return FloorMapping(h, camera, rvec, tvec, rms, ids, approximate=intrinsics is None)
+
+
+def assumed_pinhole(homography: np.ndarray, image_size: tuple[int, int]) -> Intrinsics:
+    """A distortion-free pinhole for an uncalibrated camera: centred principal point, square
+    pixels, and the focal length that makes the floor homography a rigid view (Zhang's
+    constraints); a 60° horizontal field of view when the view is too square-on to tell."""
+    w, h = image_size
+    shift = np.array([[1.0, 0.0, -(w - 1) / 2], [0.0, 1.0, -(h - 1) / 2], [0.0, 0.0, 1.0]])
+    g = shift @ np.linalg.inv(homography)  # floor -> centred image
+    a, b = g[:, 0], g[:, 1]
+    # orthogonal, equally long floor axes: coef / f**2 + const = 0, least squares in 1 / f**2
+    coef = np.array([a[:2] @ b[:2], a[:2] @ a[:2] - b[:2] @ b[:2]])
+    const = np.array([a[2] * b[2], a[2] ** 2 - b[2] ** 2])
+    inv_f2 = -(coef @ const) / (coef @ coef)
+    default = (w / 2) / np.tan(np.radians(30.0))
+    focal = 1.0 / np.sqrt(inv_f2) if inv_f2 > 0 else default
+    if not 0.25 * w < focal < 5.0 * w:
+        focal = default
+    k = np.array([[focal, 0.0, (w - 1) / 2], [0.0, focal, (h - 1) / 2], [0.0, 0.0, 1.0]])
+    return Intrinsics(k, np.zeros(5), w, h)
+
+
+def _match_corners(
+    ideal: dict[int, np.ndarray], known: dict[int, np.ndarray], side_mm: float
+) -> dict[int, np.ndarray]:
+    """For each marker, which floor corner each detected corner is (an index permutation)."""
+    ids = sorted(ideal)
+    centres = np.array([ideal[i].mean(axis=0) for i in ids], dtype=np.float32)
+    floor = np.array([known[i].mean(axis=0) for i in ids], dtype=np.float32)
+    if len(ids) >= 4:
+        rough, _ = cv2.findHomography(centres, floor, 0)
+    else:
+        rough = np.vstack([cv2.getAffineTransform(centres[:3], floor[:3]), [0, 0, 1]])
+    pairs = {}
+    tol = side_mm / 4
+    for i in ids:
+        mapped = cv2.perspectiveTransform(ideal[i].reshape(-1, 1, 2), rough).reshape(4, 2)
+        dist = np.linalg.norm(mapped[:, None, :] - known[i][None, :, :], axis=2)
+        order = dist.argmin(axis=1)
+        if len(set(order.tolist())) == 4 and dist[np.arange(4), order].max() < tol:
+            pairs[i] = order
+    if len(pairs) < 3:
+        raise CalibrationError("corner markers are not where the layout says they should be")
+    return pairs
+
+
+def _fit_homography(
+    ideal: dict[int, np.ndarray], pairs: dict[int, np.ndarray], known: dict[int, np.ndarray]
+) -> tuple[np.ndarray, dict[int, float]]:
+    """Least-squares homography pixels -> floor, and each marker's RMS reprojection in pixels."""
+    ids = sorted(pairs)
+    src = np.concatenate([ideal[i] for i in ids])
+    dst = np.concatenate([known[i][pairs[i]] for i in ids])
+    h, _ = cv2.findHomography(src, dst, 0)
+    if h is None:
+        raise CalibrationError("corner markers give no floor mapping (degenerate view)")
+    back = cv2.perspectiveTransform(dst.reshape(-1, 1, 2), np.linalg.inv(h)).reshape(-1, 4, 2)
+    err = np.linalg.norm(back - src.reshape(-1, 4, 2), axis=2)
+    return h, {i: float(np.sqrt(np.mean(e**2))) for i, e in zip(ids, err, strict=True)}
+
+
+def _camera_pose(obj: np.ndarray, img: np.ndarray, intr: Intrinsics) -> tuple[np.ndarray, ...]:
+    """Camera pose (rvec, tvec) from floor points and their raw pixels, planar PnP + LM."""
+    k, d = intr.camera_matrix, intr.dist_coeffs
+    ok, rvec, tvec = cv2.solvePnP(obj, img, k, d, flags=cv2.SOLVEPNP_IPPE)
+    if not ok:
+        raise CalibrationError("cannot find the camera pose from the corner markers")
+    rvec, tvec = cv2.solvePnPRefineLM(obj, img, k, d, rvec, tvec)
+    return rvec.reshape(3, 1), tvec.reshape(3, 1)
+
+
+class FloorCalibrator:
+    """Keeps the floor mapping fitted to corner markers averaged over frames.
+
+    A marker's pixel corners are averaged while the camera stays put (less noise); when most of
+    the markers seen jump by more than ``move_tol_px`` the camera was bumped: the averages
+    restart from this frame and the mapping is refitted. A lone marker that jumps is ignored.
+    """
+
+    def __init__(
+        self,
+        layout: MarkerLayout,
+        intrinsics: Intrinsics | None = None,
+        *,
+        move_tol_px: float = 2.0,
+        memory: int = 30,
+    ) -> None:
+        self.layout = layout
+        self.intrinsics = intrinsics
+        self.move_tol_px = move_tol_px
+        self.memory = memory
+        self.mapping: FloorMapping | None = None
+        self.moved = False
+        self.error = "no corner markers seen yet"
+        self._mean: dict[int, np.ndarray] = {}
+        self._count: dict[int, int] = {}
+
+    def update(
+        self, markers: Mapping[int, np.ndarray], image_size: tuple[int, int]
+    ) -> FloorMapping | None:
+        """Fold in the corner markers seen in one frame; returns the current mapping (or None)."""
+        seen = {
+            i: np.asarray(c, dtype=np.float64).reshape(4, 2)
+            for i, c in markers.items()
+            if i in self.layout.corner_ids
+        }
+        self.moved = False
+        if not seen:
+            return self.mapping
+        jumped = [
+            i for i, c in seen.items() if i in self._mean and self._shift(i, c) > self.move_tol_px
+        ]
+        if jumped and 2 * len(jumped) >= len(seen.keys() & self._mean.keys()):
+            self.moved = True
+            self._mean.clear()
+            self._count.clear()
+        else:
+            seen = {i: c for i, c in seen.items() if i not in jumped}
+        for i, c in seen.items():
+            n = min(self._count.get(i, 0) + 1, self.memory)
+            self._count[i] = n
+            self._mean[i] = c if n == 1 else self._mean[i] + (c - self._mean[i]) / n
+        self.refit(image_size, stale_ok=not self.moved)
+        return self.mapping
+
+    def refit(self, image_size: tuple[int, int], *, stale_ok: bool = True) -> None:
+        """Fit again from the averaged corners; keeps the old mapping on failure if ``stale_ok``."""
+        try:
+            self.mapping = fit_floor_mapping(
+                self._mean,
+                self.layout,
+                self.intrinsics,
+                image_size=image_size,
+            )
+            self.error = ""
+        except CalibrationError as e:
+            self.error = str(e)
+            if not stale_ok:
+                self.mapping = None
+
+    def _shift(self, marker_id: int, corners: np.ndarray) -> float:
+        return float(np.linalg.norm(corners - self._mean[marker_id], axis=1).mean())
