@@ -342,7 +342,11 @@ class Khepera:
         self._close(suppress=False)
 
     def __enter__(self) -> Khepera:
-        self.connect()
+        try:
+            self.connect()
+        except BaseException:
+            self._close(suppress=True)
+            raise
         return self
 
     def __exit__(
@@ -530,7 +534,7 @@ class Khepera:
             if raw is None:
                 raise _Failed(ReplyTimeout, "no reply in time", bytes(self._rx))
             text = raw.decode("ascii", "replace")
-            if protocol.is_banner(text):
+            if _has_banner(text):
                 self._saw_banner(text)
                 in_banner = True
                 continue
@@ -624,7 +628,7 @@ class Khepera:
     def _discard_lines(self) -> None:
         while (line := self._pop_line()) is not None:
             text = line.decode("ascii", "replace")
-            if protocol.is_banner(text):
+            if _has_banner(text):
                 self._saw_banner(text)
             else:
                 self._count("discarded_lines")
@@ -694,7 +698,7 @@ class Khepera:
             try:
                 values = protocol.decode_reply(raw, letter)
             except protocol.ProtocolError:
-                if protocol.is_banner(text):
+                if _has_banner(text):
                     self._saw_banner(text)
                 else:
                     self._count("discarded_lines")
@@ -836,6 +840,12 @@ class Khepera:
     def _traffic(self, direction: str, data: bytes) -> None:
         if traffic_log.isEnabledFor(logging.DEBUG):
             traffic_log.debug("%s %s %.6f %r", self.port_name, direction, self._now(), data)
+
+
+def _has_banner(text: str) -> bool:
+    """A reset banner, also behind the noise a power glitch leaves on the line."""
+    start = text.find(protocol.BANNER_FIRST)
+    return start >= 0 and protocol.is_banner(text[start:])
 
 
 def _pair(v: Versions) -> tuple[str, str]:
