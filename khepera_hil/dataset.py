@@ -95,12 +95,13 @@ def _read_rows(
         raise DatasetError(f"{path}: missing column(s) {', '.join(missing)} in header {header}")
     index = [header.index(c) for c in columns]
     rows = []
-    for line_no, row in enumerate(reader, start=2):
+    for row in reader:
+        line_no = reader.line_num
         if not row or all(not cell.strip() for cell in row):
             continue
         if len(row) != len(header):
             raise DatasetError(
-                f"{path}: row {line_no} has {len(row)} fields, expected {len(header)}"
+                f"{path}: line {line_no} has {len(row)} fields, expected {len(header)}"
             )
         try:
             values = [float(row[i]) for i in index]
