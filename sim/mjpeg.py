@@ -1,0 +1,193 @@
+"""Serve a camera as an MJPEG stream over HTTP, so other processes open it like an IP camera.
+
+``emulate --camera-port PORT`` uses this to put the synthetic camera at
+``http://127.0.0.1:PORT/stream.mjpg`` (``multipart/x-mixed-replace`` JPEG parts, which
+``cv2.VideoCapture`` and browsers read), ``/frame.jpg`` (one fresh frame) and ``/`` (a page
+showing the stream). Frames are rendered on demand, at most ``fps`` a second, and shared by all
+clients: nothing is rendered while nobody watches.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from http import HTTPStatus
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+
+import cv2
+
+from khepera_hil.robot import CameraError, FrameDropped, FrameSource
+
+log = logging.getLogger(__name__)
+
+BOUNDARY = "khepera-frame"
+STREAM_PATH = "/stream.mjpg"
+FRAME_PATH = "/frame.jpg"
+
+
+class _Frames:
+    """The latest JPEG and its number, re-rendered when a client wants a newer one and it is due."""
+
+    def __init__(
+        self, camera: FrameSource, fps: float, quality: int, stop: threading.Event
+    ) -> None:
+        self.camera, self.period_s, self.quality, self.stop = camera, 1.0 / fps, quality, stop
+        self._lock = threading.Lock()
+        self._seq = -1
+        self._jpeg = b""
+        self._t_s = 0.0  # the frame's own time stamp (camera clock)
+        self._rendered_at = -float("inf")  # monotonic
+
+    def next_after(self, seen: int) -> tuple[int, bytes, float]:
+        """A frame newer than ``seen``: someone else's if there is one, else render when due."""
+        while not self.stop.is_set():
+            with self._lock:
+                if self._seq > seen:
+                    return self._seq, self._jpeg, self._t_s
+                wait_s = self._rendered_at + self.period_s - time.monotonic()
+                if wait_s <= 0 and self._render():
+                    return self._seq, self._jpeg, self._t_s
+            self.stop.wait(max(wait_s, 0.005))
+        raise CameraError("MJPEG server closed")
+
+    def fresh(self) -> tuple[int, bytes, float]:
+        """A frame newer than the current one (for single-frame requests)."""
+        with self._lock:
+            seen = self._seq
+        return self.next_after(seen)
+
+    def _render(self) -> bool:
+        self._rendered_at = time.monotonic()
+        try:
+            frame = self.camera.read()
+        except FrameDropped as e:
+            log.warning("MJPEG: frame dropped: %s", e)
+            return False
+        ok, buf = cv2.imencode(".jpg", frame.image, [cv2.IMWRITE_JPEG_QUALITY, self.quality])
+        if not ok:
+            raise CameraError("JPEG encoding failed")
+        self._seq += 1
+        self._jpeg, self._t_s = buf.tobytes(), frame.t_s
+        return True
+
+
+class MjpegServer:
+    """An HTTP server thread streaming ``camera`` as MJPEG on ``host:port`` (0 = any free port)."""
+
+    def __init__(
+        self,
+        camera: FrameSource,
+        port: int = 0,
+        host: str = "127.0.0.1",
+        fps: float = 15.0,
+        quality: int = 90,
+    ) -> None:
+        if fps <= 0:
+            raise ValueError(f"MJPEG fps must be positive, got {fps}")
+        if not 1 <= quality <= 100:
+            raise ValueError(f"JPEG quality must be 1..100, got {quality}")
+        self._stop = threading.Event()
+        frames = _Frames(camera, fps, quality, self._stop)
+        try:
+            self._httpd = ThreadingHTTPServer((host, port), _handler(frames))
+        except OSError as e:
+            raise CameraError(f"cannot serve the camera on {host}:{port}: {e}") from e
+        self._httpd.daemon_threads = True
+        self.host = host
+        self.port = int(self._httpd.server_address[1])
+        self._thread = threading.Thread(
+            target=self._httpd.serve_forever,
+            kwargs={"poll_interval": 0.05},
+            name=f"mjpeg:{self.port}",
+            daemon=True,
+        )
+        self._thread.start()
+
+    @property
+    def url(self) -> str:
+        """The stream, for ``cv2.VideoCapture(url)``."""
+        return f"http://{self.host}:{self.port}{STREAM_PATH}"
+
+    @property
+    def frame_url(self) -> str:
+        """One fresh JPEG frame per request."""
+        return f"http://{self.host}:{self.port}{FRAME_PATH}"
+
+    def close(self) -> None:
+        """Stop serving: end every stream and free the port."""
+        if self._stop.is_set():
+            return
+        self._stop.set()
+        self._httpd.shutdown()
+        self._httpd.server_close()
+        self._thread.join(timeout=2.0)
+
+    def __enter__(self) -> MjpegServer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _handler(frames: _Frames) -> type[BaseHTTPRequestHandler]:
+    class Handler(BaseHTTPRequestHandler):
+        protocol_version = "HTTP/1.0"
+
+        def do_GET(self) -> None:
+            path = self.path.split("?", 1)[0]
+            try:
+                if path == STREAM_PATH:
+                    self._stream()
+                elif path == FRAME_PATH:
+                    self._one()
+                elif path in ("/", "/index.html"):
+                    self._page()
+                else:
+                    self.send_error(HTTPStatus.NOT_FOUND, f"try {STREAM_PATH} or {FRAME_PATH}")
+            except (BrokenPipeError, ConnectionResetError):
+                pass  # the client went away
+            except CameraError as e:
+                log.info("MJPEG stream ended: %s", e)
+
+        def _stream(self) -> None:
+            self.send_response(HTTPStatus.OK)
+            self.send_header("Content-Type", f"multipart/x-mixed-replace; boundary={BOUNDARY}")
+            self.send_header("Cache-Control", "no-cache, no-store")
+            self.send_header("Pragma", "no-cache")
+            self.end_headers()
+            seen = -1
+            while True:
+                seen, jpeg, t_s = frames.next_after(seen)
+                head = (
+                    f"--{BOUNDARY}\r\nContent-Type: image/jpeg\r\n"
+                    f"Content-Length: {len(jpeg)}\r\nX-Timestamp: {t_s:.6f}\r\n\r\n"
+                )
+                self.wfile.write(head.encode("ascii") + jpeg + b"\r\n")
+                self.wfile.flush()
+
+        def _one(self) -> None:
+            _, jpeg, t_s = frames.fresh()
+            self.send_response(HTTPStatus.OK)
+            self.send_header("Content-Type", "image/jpeg")
+            self.send_header("Content-Length", str(len(jpeg)))
+            self.send_header("X-Timestamp", f"{t_s:.6f}")
+            self.send_header("Cache-Control", "no-cache, no-store")
+            self.end_headers()
+            self.wfile.write(jpeg)
+
+        def _page(self) -> None:
+            body = (
+                "<!doctype html><title>khepera-hil camera</title>"
+                f'<img src="{STREAM_PATH}" alt="synthetic overhead camera">'
+            ).encode()
+            self.send_response(HTTPStatus.OK)
+            self.send_header("Content-Type", "text/html; charset=utf-8")
+            self.send_header("Content-Length", str(len(body)))
+            self.end_headers()
+            self.wfile.write(body)
+
+        def log_message(self, format: str, *args: object) -> None:
+            log.debug("MJPEG %s: " + format, self.address_string(), *args)
+
+    return Handler

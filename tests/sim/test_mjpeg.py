@@ -1,0 +1,161 @@
+"""The MJPEG server looks like an IP camera to OpenCV and to plain HTTP clients."""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+import urllib.error
+import urllib.request
+
+import cv2
+import numpy as np
+import pytest
+
+from khepera_hil.clock import SimClock
+from khepera_hil.robot import CameraError, Frame, FrameDropped, FrameSource, Point, Pose
+from sim.camera import CameraConfig, SyntheticCamera
+from sim.mjpeg import BOUNDARY, MjpegServer
+from sim.world import World, WorldConfig
+from vision.markers import MarkerLayout, aruco_dictionary
+
+
+class Numbered(FrameSource):
+    """Frames whose grey level is their number; optionally every other one is dropped."""
+
+    def __init__(self, drop_odd: bool = False) -> None:
+        self.reads = 0
+        self.drop_odd = drop_odd
+        self._lock = threading.Lock()
+
+    def read(self) -> Frame:
+        with self._lock:
+            n = self.reads
+            self.reads += 1
+        if self.drop_odd and n % 2:
+            raise FrameDropped(f"frame {n} lost")
+        return Frame(np.full((48, 64, 3), (10 * n) % 250, np.uint8), t_s=0.5 * n, index=n)
+
+    def close(self) -> None:
+        pass
+
+
+def read_parts(url: str, count: int) -> list[tuple[dict[str, str], bytes]]:
+    """Parse ``count`` parts of a multipart/x-mixed-replace stream by hand."""
+    parts = []
+    with urllib.request.urlopen(url, timeout=5) as r:
+        assert r.headers["Content-Type"] == f"multipart/x-mixed-replace; boundary={BOUNDARY}"
+        while len(parts) < count:
+            line = r.readline().strip()
+            if not line:
+                continue
+            assert line == f"--{BOUNDARY}".encode()
+            headers = {}
+            while (h := r.readline().strip()) != b"":
+                k, v = h.decode().split(":", 1)
+                headers[k.strip()] = v.strip()
+            parts.append((headers, r.read(int(headers["Content-Length"]))))
+    return parts
+
+
+def test_opencv_videocapture_reads_the_synthetic_camera_like_an_ip_camera():
+    world = World(WorldConfig(start=Pose(400, 300, 0.4), target=Point(700, 500)), SimClock())
+    camera = SyntheticCamera(world, CameraConfig())
+    with MjpegServer(camera, 0, fps=30) as server:
+        assert server.url == f"http://127.0.0.1:{server.port}/stream.mjpg"
+        cap = cv2.VideoCapture(server.url)
+        try:
+            assert cap.isOpened()
+            ok, image = cap.read()
+        finally:
+            cap.release()
+    assert ok and image.shape == (720, 1280, 3)
+    layout = MarkerLayout()
+    _, ids, _ = cv2.aruco.ArucoDetector(aruco_dictionary(layout)).detectMarkers(image)
+    want = {layout.robot_id, layout.target_id, *layout.corner_ids}
+    assert ids is not None and set(ids.ravel()) == want
+
+
+def test_single_frame_carries_the_camera_time_stamp():
+    source = Numbered()
+    with MjpegServer(source, 0) as server, urllib.request.urlopen(server.frame_url) as r:
+        assert r.headers["Content-Type"] == "image/jpeg"
+        stamp = float(r.headers["X-Timestamp"])
+        image = cv2.imdecode(np.frombuffer(r.read(), np.uint8), cv2.IMREAD_COLOR)
+    assert image.shape == (48, 64, 3)
+    assert stamp == 0.5 * (source.reads - 1)
+    assert abs(int(image.mean()) - (10 * (source.reads - 1)) % 250) <= 2
+
+
+def test_stream_parts_are_jpegs_in_order_and_paced_by_fps():
+    source = Numbered()
+    with MjpegServer(source, 0, fps=20) as server:
+        start = time.monotonic()
+        parts = read_parts(server.url, 6)
+        elapsed = time.monotonic() - start
+    stamps = [float(h["X-Timestamp"]) for h, _ in parts]
+    assert stamps == sorted(stamps) and len(set(stamps)) == 6
+    assert elapsed > 5 / 20 * 0.9  # not faster than 20 frames a second
+    for headers, jpeg in parts:
+        assert headers["Content-Type"] == "image/jpeg" and jpeg[:2] == b"\xff\xd8"
+
+
+def test_nothing_is_rendered_while_nobody_watches():
+    source = Numbered()
+    with MjpegServer(source, 0, fps=50):
+        time.sleep(0.2)
+    assert source.reads == 0
+
+
+def test_two_clients_share_frames_rather_than_doubling_the_render_rate():
+    source = Numbered()
+    with MjpegServer(source, 0, fps=20) as server:
+        results: list[list] = [[], []]
+        threads = [
+            threading.Thread(target=lambda i=i: results[i].extend(read_parts(server.url, 8)))
+            for i in range(2)
+        ]
+        start = time.monotonic()
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join(10)
+        elapsed = time.monotonic() - start
+    assert all(len(r) == 8 for r in results)
+    assert source.reads <= elapsed * 20 + 2
+
+
+def test_dropped_frames_are_skipped_not_repeated():
+    with MjpegServer(Numbered(drop_odd=True), 0, fps=100) as server:
+        parts = read_parts(server.url, 4)
+    stamps = [float(h["X-Timestamp"]) for h, _ in parts]
+    assert stamps == [0.0, 1.0, 2.0, 3.0]  # frames 0, 2, 4, 6
+
+
+def test_unknown_path_is_404_and_root_is_a_viewer_page():
+    with MjpegServer(Numbered(), 0) as server:
+        base = f"http://127.0.0.1:{server.port}"
+        with pytest.raises(urllib.error.HTTPError) as e:
+            urllib.request.urlopen(base + "/nope")
+        assert e.value.code == 404
+        with urllib.request.urlopen(base + "/") as r:
+            assert b'src="/stream.mjpg"' in r.read()
+
+
+def test_close_frees_the_port_and_a_busy_port_is_a_camera_error():
+    server = MjpegServer(Numbered(), 0)
+    port = server.port
+    with pytest.raises(CameraError, match=str(port)):
+        MjpegServer(Numbered(), port)
+    server.close()
+    server.close()  # twice is fine
+    with socket.socket() as s:
+        assert s.connect_ex(("127.0.0.1", port)) != 0
+    MjpegServer(Numbered(), port).close()
+
+
+def test_bad_settings_are_rejected():
+    with pytest.raises(ValueError, match="fps"):
+        MjpegServer(Numbered(), 0, fps=0)
+    with pytest.raises(ValueError, match="quality"):
+        MjpegServer(Numbered(), 0, quality=0)
