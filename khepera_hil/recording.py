@@ -1,0 +1,799 @@
+"""Record a run to rerun: the arena, the robot's poses, sensors, camera, EKM and serial traffic.
+
+One :class:`Recorder` per run, on an explicit ``rerun.RecordingStream`` (no global state, so
+tests and several runs in one process stay apart). Time series are buffered per entity and sent
+as columns every few steps, camera frames are JPEG-compressed on a worker thread, so recording
+costs the control loop little. Everything sent is flushed to the file sink every
+``flush_every_steps`` steps, so a run killed mid-way is readable up to its last flush.
+
+Entity layout (stable; ``khepera_hil.inspect_rrd`` reads it back)::
+
+    world/arena, world/obstacles, world/lamps      static floor geometry, mm (y up via a transform)
+    world/robot/{truth,camera,believed}            pose arrow per step; .../path the trajectory
+    world/robot/proximity, world/robot/ambient     sensor bars around the robot
+    world/target                                   target point
+    speeds/{commanded,measured}/{left,right}       wheel speeds, Khepera units
+    sensors/{proximity,ambient}                    raw sensor values, 8 series each
+    camera/image, camera/markers                   JPEG frame, detected marker outlines (px)
+    camera/tracked, camera/status                  1/0 per frame, tracking status and detail
+    ekm/winner, ekm/fan_in, ekm/fan_out, ekm/query winner neuron and its weights per decision
+    ekm/map/{output,input}                         the map's lattice (Figure 4 view)
+    serial/log                                     every command and reply; errors, retries WARN
+    events                                         free text events
+    summary                                        final numbers as JSON (static)
+
+Timelines: ``step`` (sequence), ``sim_time`` (duration, robot seconds), ``wall_time``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import math
+import queue
+import sys
+import threading
+import time
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from khepera_hil import __version__
+from khepera_hil.robot import (
+    SENSOR_ANGLES_RAD,
+    SENSOR_MAX,
+    Frame,
+    Observation,
+    Point,
+    Pose,
+    WheelSpeeds,
+)
+
+APPLICATION_ID = "khepera-hil"
+POSE_KINDS = ("truth", "camera", "believed")
+DEFAULT_VIEWER_URL = "rerun+http://127.0.0.1:9876/proxy"
+LEVELS = ("TRACE", "DEBUG", "INFO", "WARN", "ERROR", "CRITICAL")
+
+ARROW_MM = 40.0
+BODY_RADIUS_MM = 27.5
+BAR_MAX_MM = 60.0
+PATH_MIN_STEP_MM = 1.0
+POSE_COLORS = {"truth": (80, 200, 80), "camera": (60, 140, 255), "believed": (255, 150, 40)}
+
+
+class RecordingError(Exception):
+    """A recording cannot be opened, written or read; the message names the file."""
+
+
+@dataclass
+class RecorderConfig:
+    """How much to record and how often to push it to the sinks."""
+
+    flush_every_steps: int = 50
+    flush_every_s: float = 0.5
+    path_every_steps: int = 10
+    frame_width_px: int | None = 640
+    jpeg_quality: int = 80
+    frame_queue: int = 8
+
+
+def add_recording_args(parser: argparse.ArgumentParser) -> None:
+    """Add --rrd, --spawn, --connect and --no-record to a command that runs the robot."""
+    g = parser.add_argument_group("recording")
+    g.add_argument(
+        "--rrd",
+        metavar="PATH",
+        type=Path,
+        default=None,
+        help="save the recording here (default: runs/<command>-<timestamp>.rrd)",
+    )
+    g.add_argument("--spawn", action="store_true", help="also show the run live in a rerun viewer")
+    g.add_argument(
+        "--connect",
+        metavar="URL",
+        default=None,
+        help=f"also send the run to a running viewer (e.g. {DEFAULT_VIEWER_URL})",
+    )
+    g.add_argument("--no-record", action="store_true", help="record nothing")
+
+
+def default_rrd_path(run_name: str, directory: Path = Path("runs")) -> Path:
+    """runs/<name>-<YYYYmmdd-HHMMSS>.rrd, with a numeric suffix if that file already exists."""
+    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+    path = directory / f"{run_name}-{stamp}.rrd"
+    n = 1
+    while path.exists():
+        path = directory / f"{run_name}-{stamp}-{n}.rrd"
+        n += 1
+    return path
+
+
+class _Streams:
+    """The file's stream (flushed, authoritative) and live viewers' streams (best effort).
+
+    Viewers get their own streams so a viewer that is gone can neither stall the run nor keep
+    data from reaching the file (one stream's flush waits on all its sinks).
+    """
+
+    def __init__(self, file_stream: Any | None, viewers: list[Any]) -> None:
+        self._file = file_stream
+        self._viewers = viewers
+        self._all = ([file_stream] if file_stream is not None else []) + viewers
+
+    def log(self, *args: Any, **kwargs: Any) -> None:
+        for s in self._all:
+            s.log(*args, **kwargs)
+
+    def send_columns(self, *args: Any, **kwargs: Any) -> None:
+        for s in self._all:
+            s.send_columns(*args, **kwargs)
+
+    def set_time(self, *args: Any, **kwargs: Any) -> None:
+        for s in self._all:
+            s.set_time(*args, **kwargs)
+
+    def send_property(self, *args: Any, **kwargs: Any) -> None:
+        for s in self._all:
+            s.send_property(*args, **kwargs)
+
+    def send_recording_name(self, name: str) -> None:
+        for s in self._all:
+            s.send_recording_name(name)
+
+    def send_blueprint(self, *args: Any, **kwargs: Any) -> None:
+        for s in self._all:
+            s.send_blueprint(*args, **kwargs)
+
+    def flush(self) -> None:
+        if self._file is not None:
+            self._file.flush()
+        for v in self._viewers:
+            with contextlib.suppress(RuntimeError):
+                v.flush(timeout_sec=0.0)
+
+    def disconnect(self) -> None:
+        """Finish the file now; let viewers drain in the background (a dead one takes seconds)."""
+        if self._file is not None:
+            self._file.disconnect()
+        for v in self._viewers:
+            threading.Thread(target=v.disconnect, daemon=True).start()
+
+
+@dataclass
+class _Columns:
+    """Rows of one entity waiting to be sent with ``send_columns``."""
+
+    archetypes: tuple[Any, ...]
+    partitioned: bool = False
+    steps: list[int] = field(default_factory=list)
+    sim_s: list[float] = field(default_factory=list)
+    wall_ns: list[int] = field(default_factory=list)
+    values: dict[str, list[Any]] = field(default_factory=dict)
+    lengths: list[int] = field(default_factory=list)
+
+
+class Recorder:
+    """Logs a run to a rerun stream; a disabled recorder (no stream) makes every call a no-op."""
+
+    def __init__(
+        self,
+        stream: Any | None,
+        path: Path | None = None,
+        config: RecorderConfig | None = None,
+    ) -> None:
+        self._rr = None
+        self._stream = stream
+        self.path = path
+        self.config = config or RecorderConfig()
+        self._lock = threading.RLock()
+        self._buffers: dict[str, _Columns] = {}
+        self._step = 0
+        self._sim_s = 0.0
+        self._wall_ns = time.time_ns()
+        self._last_flush_step = 0
+        self._last_flush_wall = time.monotonic()
+        self._time_set = False
+        self._paths: dict[str, list[tuple[float, float]]] = {}
+        self._path_dirty: set[str] = set()
+        self._last_pose: dict[str, Pose] = {}
+        self._tracked: bool | None = None
+        self._closed = False
+        self._frames: queue.Queue | None = None
+        self._worker: threading.Thread | None = None
+        self._worker_error: BaseException | None = None
+        if stream is not None:
+            import rerun as rr
+
+            self._rr = rr
+            self._frames = queue.Queue(maxsize=max(1, self.config.frame_queue))
+            self._worker = threading.Thread(target=self._encode_frames, daemon=True)
+            self._worker.start()
+
+    # -- construction ---------------------------------------------------------------------
+
+    @classmethod
+    def disabled(cls) -> Recorder:
+        """A recorder that records nothing."""
+        return cls(None)
+
+    @classmethod
+    def open(
+        cls,
+        run_name: str,
+        *,
+        path: str | Path | None = None,
+        spawn: bool = False,
+        connect: str | None = None,
+        argv: Sequence[str] | None = None,
+        config: RecorderConfig | None = None,
+        recording_id: str | None = None,
+    ) -> Recorder:
+        """Start recording to ``path`` (None: no file) and/or live viewers; send the blueprint."""
+        import rerun as rr
+
+        rid = recording_id or f"{run_name}-{datetime.now().strftime('%Y%m%d-%H%M%S-%f')}"
+        file_path = Path(path) if path is not None else None
+        file_stream = None
+        if file_path is not None:
+            try:
+                file_path.parent.mkdir(parents=True, exist_ok=True)
+                with open(file_path, "wb"):
+                    pass
+            except OSError as e:
+                raise RecordingError(f"cannot write recording {file_path}: {e}") from e
+            file_stream = rr.RecordingStream(APPLICATION_ID, recording_id=rid)
+            file_stream.save(str(file_path))
+        urls = []
+        if spawn:
+            rr.spawn(connect=False)
+            urls.append(DEFAULT_VIEWER_URL)
+        if connect and connect not in urls:
+            urls.append(connect)
+        viewers = []
+        for url in urls:
+            viewer = rr.RecordingStream(APPLICATION_ID, recording_id=rid)
+            viewer.connect_grpc(url)
+            viewers.append(viewer)
+        if file_stream is None and not viewers:
+            return cls.disabled()
+        stream = _Streams(file_stream, viewers)
+        recorder = cls(stream, file_path, config)
+        recorder._start(run_name, list(argv) if argv is not None else sys.argv)
+        return recorder
+
+    @classmethod
+    def from_args(cls, args: argparse.Namespace, run_name: str) -> Recorder:
+        """The recorder the options of :func:`add_recording_args` ask for."""
+        if getattr(args, "no_record", False):
+            return cls.disabled()
+        path = getattr(args, "rrd", None) or default_rrd_path(run_name)
+        return cls.open(
+            run_name,
+            path=path,
+            spawn=getattr(args, "spawn", False),
+            connect=getattr(args, "connect", None),
+        )
+
+    def _start(self, run_name: str, argv: list[str]) -> None:
+        rr = self._rr
+        self._stream.send_recording_name(run_name)
+        self._stream.send_property(
+            "run",
+            rr.AnyValues(
+                name=run_name,
+                argv=json.dumps(argv),
+                started=datetime.now().astimezone().isoformat(timespec="seconds"),
+                version=__version__,
+            ),
+        )
+        self._stream.send_blueprint(default_blueprint(), make_active=True, make_default=True)
+        self._series_names()
+
+    def _series_names(self) -> None:
+        rr = self._rr
+        for kind in ("commanded", "measured"):
+            for side in ("left", "right"):
+                self._static(f"speeds/{kind}/{side}", rr.SeriesLines(names=f"{kind} {side}"))
+        n = len(SENSOR_ANGLES_RAD)
+        for sensor in ("proximity", "ambient"):
+            names = [f"{sensor} {i}" for i in range(n)]
+            self._static(f"sensors/{sensor}", rr.SeriesLines(names=names))
+
+    @property
+    def enabled(self) -> bool:
+        return self._stream is not None
+
+    def __enter__(self) -> Recorder:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- time -----------------------------------------------------------------------------
+
+    def set_step(self, step: int, sim_time_s: float) -> None:
+        """Start a step: later calls are stamped with it; pushes buffers every few steps."""
+        if self._stream is None:
+            return
+        with self._lock:
+            due = step - self._last_flush_step >= self.config.flush_every_steps or (
+                time.monotonic() - self._last_flush_wall >= self.config.flush_every_s
+            )
+            if due:
+                self.flush()
+            self._step = int(step)
+            self._sim_s = float(sim_time_s)
+            self._wall_ns = time.time_ns()
+            self._time_set = False
+            if self._path_dirty and step % self.config.path_every_steps == 0:
+                self._log_paths()
+
+    def _now(self) -> None:
+        """Set the stream's stateful time for a row-wise ``log`` (once per step)."""
+        if not self._time_set:
+            s = self._stream
+            s.set_time("step", sequence=self._step)
+            s.set_time("sim_time", duration=self._sim_s)
+            s.set_time("wall_time", timestamp=np.datetime64(self._wall_ns, "ns"))
+            self._time_set = True
+
+    # -- world ----------------------------------------------------------------------------
+
+    def log_arena(
+        self, w_mm: float, h_mm: float, obstacles: list[np.ndarray], lamps: list[Point]
+    ) -> None:
+        """The arena outline, obstacle outlines and lamp positions (static)."""
+        if self._stream is None:
+            return
+        rr = self._rr
+        self._static("world", rr.Transform3D(translation=[0.0, h_mm, 0.0], scale=[1.0, -1.0, 1.0]))
+        outline = [[0.0, 0.0], [w_mm, 0.0], [w_mm, h_mm], [0.0, h_mm], [0.0, 0.0]]
+        self._static("world/arena", rr.LineStrips2D([outline], colors=[(200, 200, 200)]))
+        strips = [_closed(np.asarray(o, dtype=np.float64)) for o in obstacles]
+        self._static("world/obstacles", rr.LineStrips2D(strips, colors=[(230, 90, 60)]))
+        self._static(
+            "world/lamps",
+            rr.Points2D(
+                [[p.x_mm, p.y_mm] for p in lamps],
+                radii=12.0,
+                colors=[(255, 220, 0)],
+                labels=[f"lamp {i}" for i in range(len(lamps))],
+            ),
+        )
+
+    def log_lamps(self, lamps: Sequence[Point]) -> None:
+        """Lamp positions now (for moving lamps)."""
+        if self._stream is None:
+            return
+        self._now()
+        self._stream.log(
+            "world/lamps", self._rr.Points2D([[p.x_mm, p.y_mm] for p in lamps], radii=12.0)
+        )
+
+    def log_pose(self, kind: str, pose: Pose) -> None:
+        """A pose estimate ("truth", "camera" or "believed") as an arrow; grows its trajectory."""
+        if self._stream is None:
+            return
+        if kind not in POSE_KINDS:
+            raise ValueError(f"pose kind must be one of {POSE_KINDS}, got {kind!r}")
+        vec = [ARROW_MM * math.cos(pose.theta_rad), ARROW_MM * math.sin(pose.theta_rad)]
+        with self._lock:
+            self._row(
+                f"world/robot/{kind}",
+                (self._rr.Arrows2D,),
+                origins=[pose.x_mm, pose.y_mm],
+                vectors=vec,
+                colors=POSE_COLORS[kind],
+            )
+            self._last_pose[kind] = pose
+            path = self._paths.setdefault(kind, [])
+            if not path or math.dist(path[-1], (pose.x_mm, pose.y_mm)) >= PATH_MIN_STEP_MM:
+                path.append((pose.x_mm, pose.y_mm))
+                self._path_dirty.add(kind)
+
+    def log_target(self, target: Point) -> None:
+        """The target the robot is driving to."""
+        if self._stream is None:
+            return
+        with self._lock:
+            self._row(
+                "world/target",
+                (self._rr.Points2D,),
+                positions=[target.x_mm, target.y_mm],
+                radii=10.0,
+                colors=(230, 40, 200),
+            )
+
+    # -- robot ----------------------------------------------------------------------------
+
+    def log_speeds(self, commanded: WheelSpeeds, measured: WheelSpeeds | None = None) -> None:
+        """Commanded (and measured) wheel speeds, Khepera units."""
+        if self._stream is None:
+            return
+        rr = self._rr
+        with self._lock:
+            self._row("speeds/commanded/left", (rr.Scalars,), scalars=float(commanded.left))
+            self._row("speeds/commanded/right", (rr.Scalars,), scalars=float(commanded.right))
+            if measured is not None:
+                self._row("speeds/measured/left", (rr.Scalars,), scalars=float(measured.left))
+                self._row("speeds/measured/right", (rr.Scalars,), scalars=float(measured.right))
+
+    def log_sensors(self, proximity: Sequence[int], ambient: Sequence[int]) -> None:
+        """The 8 proximity and 8 ambient values, as series and as bars around the robot."""
+        if self._stream is None:
+            return
+        rr = self._rr
+        with self._lock:
+            prox = [float(v) for v in proximity]
+            amb = [float(v) for v in ambient]
+            self._row("sensors/proximity", (rr.Scalars,), many=len(prox), scalars=prox)
+            self._row("sensors/ambient", (rr.Scalars,), many=len(amb), scalars=amb)
+            pose = self._reference_pose()
+            if pose is not None:
+                self._bars("proximity", pose, [v / SENSOR_MAX for v in proximity], (230, 60, 60))
+                light = [1.0 - v / SENSOR_MAX for v in ambient]
+                self._bars("ambient", pose, light, (250, 210, 40))
+
+    def _reference_pose(self) -> Pose | None:
+        for kind in POSE_KINDS:
+            if kind in self._last_pose:
+                return self._last_pose[kind]
+        return None
+
+    def _bars(self, name: str, pose: Pose, fractions: Sequence[float], color: tuple) -> None:
+        origins, vectors = [], []
+        for a_rad, f in zip(SENSOR_ANGLES_RAD, fractions, strict=False):
+            d = pose.theta_rad + a_rad
+            c, s = math.cos(d), math.sin(d)
+            origins.append([pose.x_mm + BODY_RADIUS_MM * c, pose.y_mm + BODY_RADIUS_MM * s])
+            length = BAR_MAX_MM * max(0.0, min(1.0, f))
+            vectors.append([length * c, length * s])
+        self._row(
+            f"world/robot/{name}",
+            (self._rr.Arrows2D,),
+            many=len(origins),
+            origins=origins,
+            vectors=vectors,
+            colors=[color] * len(origins),
+        )
+
+    # -- camera ---------------------------------------------------------------------------
+
+    def log_frame(
+        self,
+        frame: Frame,
+        observation: Observation,
+        markers: Iterable[tuple[int, np.ndarray]] | None = None,
+    ) -> None:
+        """A camera frame (JPEG, off-thread), the detected markers' outlines and tracking status.
+
+        ``markers`` are (id, corners (4, 2) in pixels) pairs, as the detector found them.
+        The image is downscaled and encoded on a worker thread: do not modify it afterwards.
+        """
+        if self._stream is None:
+            return
+        self._raise_worker_error()
+        image = np.asarray(frame.image)
+        width = self.config.frame_width_px
+        scale = width / image.shape[1] if width and image.shape[1] > width else 1.0
+        with self._lock:
+            stamp = (self._step, self._sim_s, self._wall_ns)
+            ok = observation.ok
+            self._row("camera/tracked", (self._rr.Scalars,), scalars=1.0 if ok else 0.0)
+            self._row(
+                "camera/status",
+                (self._rr.AnyValues,),
+                status=str(observation.status),
+                detail=observation.detail,
+                frame_index=int(frame.index),
+            )
+            if self._tracked and not ok:
+                self.log_event(f"tracking lost: {observation.status} {observation.detail}", "WARN")
+            elif self._tracked is False and ok:
+                self.log_event("tracking regained")
+            self._tracked = ok
+            if markers is not None:
+                self._log_markers(markers, scale)
+        self._frames.put((stamp, image))
+
+    def _log_markers(self, markers: Iterable[tuple[int, np.ndarray]], scale: float) -> None:
+        strips, labels = [], []
+        for marker_id, corners in markers:
+            pts = np.asarray(corners, dtype=np.float64).reshape(-1, 2) * scale
+            strips.append(_closed(pts))
+            labels.append(str(marker_id))
+        self._row(
+            "camera/markers",
+            (self._rr.LineStrips2D,),
+            many=len(strips),
+            strips=strips,
+            labels=labels,
+            colors=[(0, 255, 0)] * len(strips),
+        )
+
+    def _encode_frames(self) -> None:
+        import cv2
+
+        params = [cv2.IMWRITE_JPEG_QUALITY, int(self.config.jpeg_quality)]
+        while True:
+            item = self._frames.get()
+            try:
+                if item is None:
+                    return
+                (step, sim_s, wall_ns), image = item
+                width = self.config.frame_width_px
+                if width and image.shape[1] > width:
+                    height = max(1, round(image.shape[0] * width / image.shape[1]))
+                    image = cv2.resize(image, (width, height), interpolation=cv2.INTER_AREA)
+                ok, jpeg = cv2.imencode(".jpg", image, params)
+                if not ok:
+                    raise RecordingError(f"cannot JPEG-encode a {image.shape} frame")
+                self._stream.send_columns(
+                    "camera/image",
+                    indexes=_indexes([step], [sim_s], [wall_ns]),
+                    columns=self._rr.EncodedImage.columns(
+                        blob=[jpeg.tobytes()], media_type=["image/jpeg"]
+                    ),
+                )
+            except BaseException as e:  # surfaced on the caller's thread at the next call
+                self._worker_error = e
+            finally:
+                self._frames.task_done()
+
+    def _raise_worker_error(self) -> None:
+        if self._worker_error is not None:
+            e, self._worker_error = self._worker_error, None
+            raise RecordingError(f"recording {self.path}: frame encoding failed: {e}") from e
+
+    # -- EKM ------------------------------------------------------------------------------
+
+    def log_ekm_decision(self, winner: int, fan_in: Any, fan_out: Any, query: Any) -> None:
+        """Which neuron won a decision, its fan-in and fan-out weights and the query."""
+        if self._stream is None:
+            return
+        rr = self._rr
+        w_in = np.asarray(fan_in, dtype=np.float64).ravel()
+        w_out = np.asarray(fan_out, dtype=np.float64).ravel()
+        q = np.asarray(query, dtype=np.float64).ravel()
+        with self._lock:
+            self._row("ekm/winner", (rr.Scalars,), scalars=float(winner))
+            self._row("ekm/fan_in", (rr.Scalars,), many=len(w_in), scalars=w_in)
+            self._row("ekm/fan_out", (rr.Scalars,), many=len(w_out), scalars=w_out)
+            self._row("ekm/query", (rr.Scalars,), many=len(q), scalars=q)
+            if len(w_out) >= 2:
+                self._row(
+                    "ekm/map/output/winner",
+                    (rr.Points2D,),
+                    positions=w_out[:2],
+                    radii=4.0,
+                    colors=(255, 0, 0),
+                )
+
+    def log_ekm_map(self, ekm: Any) -> None:
+        """The map's lattice in output and input space (the paper's Figure 4 view)."""
+        if self._stream is None:
+            return
+        rr = self._rr
+        fan_in = np.asarray(ekm.fan_in, dtype=np.float64)
+        fan_out = np.asarray(ekm.fan_out, dtype=np.float64)
+        rows = int(getattr(ekm, "rows", 1))
+        cols = int(getattr(ekm, "cols", len(fan_in) // max(rows, 1)))
+        self._now()
+        for name, weights in (("output", fan_out), ("input", fan_in)):
+            if weights.ndim != 2 or weights.shape[1] < 2 or rows * cols != len(weights):
+                continue
+            grid = weights[:, :2].reshape(rows, cols, 2)
+            strips = [*grid, *grid.transpose(1, 0, 2)]
+            self._stream.log(f"ekm/map/{name}", rr.LineStrips2D(strips, colors=[(120, 120, 255)]))
+            self._stream.log(f"ekm/map/{name}/neurons", rr.Points2D(grid.reshape(-1, 2), radii=1.5))
+
+    # -- text -----------------------------------------------------------------------------
+
+    def log_serial(self, event: Any) -> None:
+        """A driver TrafficEvent: the command and its reply; errors and retries as WARN."""
+        if self._stream is None:
+            return
+        command = str(event.command)
+        reply = "" if event.reply is None else str(event.reply)
+        error = "" if event.error is None else str(event.error)
+        attempt = int(getattr(event, "attempt", 1) or 1)
+        text = f"{command} -> {reply}" if not error else f"{command} !! {error}"
+        if attempt > 1:
+            text += f" (attempt {attempt})"
+        level = "WARN" if error or attempt > 1 else "INFO"
+        rr = self._rr
+        with self._lock:
+            self._row(
+                "serial/log",
+                (rr.TextLog, rr.AnyValues),
+                text=text,
+                level=level,
+                command=command,
+                reply=reply,
+                error=error,
+                attempt=attempt,
+                t_s=float(event.t_s),
+            )
+
+    def log_event(self, text: str, level: str = "INFO") -> None:
+        """A free-text event; WARN and worse are pushed to the sinks at once."""
+        if self._stream is None:
+            return
+        level = level.upper()
+        if level not in LEVELS:
+            raise ValueError(f"log level must be one of {LEVELS}, got {level!r}")
+        with self._lock:
+            self._row("events", (self._rr.TextLog,), text=text, level=level)
+            if LEVELS.index(level) >= LEVELS.index("WARN"):
+                self.flush()
+
+    def log_summary(self, summary: dict) -> None:
+        """What ran and its final numbers, as JSON on the static ``summary`` entity."""
+        if self._stream is None:
+            return
+        text = json.dumps(summary, indent=2, sort_keys=True, default=_jsonable)
+        rr = self._rr
+        self._static(
+            "summary",
+            rr.TextDocument(f"```json\n{text}\n```", media_type=rr.MediaType.MARKDOWN),
+            rr.AnyValues(summary_json=text),
+        )
+        self.flush()
+
+    # -- plumbing -------------------------------------------------------------------------
+
+    def _static(self, entity: str, *archetypes: Any) -> None:
+        self._stream.log(entity, *archetypes, static=True)
+
+    def _row(self, entity: str, archetypes: tuple, many: int | None = None, **values: Any) -> None:
+        """Queue one row of ``entity`` at the current step (``many`` instances, or one)."""
+        buf = self._buffers.get(entity)
+        if buf is None:
+            buf = self._buffers[entity] = _Columns(archetypes, partitioned=many is not None)
+        buf.steps.append(self._step)
+        buf.sim_s.append(self._sim_s)
+        buf.wall_ns.append(self._wall_ns)
+        buf.lengths.append(1 if many is None else many)
+        for k, v in values.items():
+            col = buf.values.setdefault(k, [])
+            if many is None:
+                col.append(v)
+            else:
+                col.extend(v if not isinstance(v, tuple) else [v] * many)
+
+    def _send(self, entity: str, buf: _Columns) -> None:
+        indexes = _indexes(buf.steps, buf.sim_s, buf.wall_ns)
+        columns: list[Any] = []
+        for archetype in buf.archetypes:
+            fields = archetype_fields(archetype, buf.values)
+            if not fields:
+                continue
+            cols = archetype.columns(**fields)
+            if buf.partitioned:
+                cols = cols.partition(buf.lengths)
+            columns.extend(cols)
+        self._stream.send_columns(entity, indexes=indexes, columns=columns)
+
+    def _log_paths(self) -> None:
+        self._now()
+        for kind in sorted(self._path_dirty):
+            self._stream.log(
+                f"world/robot/{kind}/path",
+                self._rr.LineStrips2D([self._paths[kind]], colors=[POSE_COLORS[kind]]),
+            )
+        self._path_dirty.clear()
+
+    def flush(self) -> None:
+        """Send every buffered row and frame and wait until the sinks have them."""
+        if self._stream is None:
+            return
+        with self._lock:
+            buffers, self._buffers = self._buffers, {}
+            for entity, buf in buffers.items():
+                self._send(entity, buf)
+            self._last_flush_step = self._step
+            self._last_flush_wall = time.monotonic()
+        if self._frames is not None and self._worker is not None and self._worker.is_alive():
+            self._frames.join()
+        self._raise_worker_error()
+        self._stream.flush()
+
+    def close(self) -> None:
+        """Flush everything, finish the file (footer) and detach the sinks. Idempotent."""
+        if self._stream is None or self._closed:
+            return
+        self._closed = True
+        try:
+            with self._lock:
+                if self._path_dirty:
+                    self._log_paths()
+            self.flush()
+        finally:
+            if self._worker is not None:
+                self._frames.put(None)
+                self._worker.join(timeout=10.0)
+            with contextlib.suppress(Exception):
+                self._stream.disconnect()
+
+
+ARCHETYPE_FIELDS: dict[str, tuple[str, ...]] = {
+    "Scalars": ("scalars",),
+    "Arrows2D": ("origins", "vectors", "colors"),
+    "Points2D": ("positions", "radii", "colors"),
+    "TextLog": ("text", "level"),
+    "LineStrips2D": ("strips", "labels", "colors"),
+}
+
+
+def archetype_fields(archetype: Any, values: dict[str, list[Any]]) -> dict[str, Any]:
+    """The buffered columns that belong to ``archetype`` (AnyValues takes the rest)."""
+    name = archetype.__name__
+    if name == "AnyValues":
+        claimed = {f for fs in ARCHETYPE_FIELDS.values() for f in fs}
+        return {k: v for k, v in values.items() if k not in claimed}
+    return {k: values[k] for k in ARCHETYPE_FIELDS[name] if k in values}
+
+
+def _indexes(steps: list[int], sim_s: list[float], wall_ns: list[int]) -> list[Any]:
+    import rerun as rr
+
+    return [
+        rr.TimeColumn("step", sequence=np.asarray(steps, dtype=np.int64)),
+        rr.TimeColumn("sim_time", duration=np.asarray(sim_s, dtype=np.float64)),
+        rr.TimeColumn("wall_time", timestamp=np.asarray(wall_ns, dtype="datetime64[ns]")),
+    ]
+
+
+def _closed(points: np.ndarray) -> np.ndarray:
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    if len(pts) > 2 and not np.allclose(pts[0], pts[-1]):
+        pts = np.vstack([pts, pts[:1]])
+    return pts
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, Path):
+        return str(value)
+    if hasattr(value, "__dataclass_fields__"):
+        from dataclasses import asdict
+
+        return asdict(value)
+    return str(value)
+
+
+def default_blueprint() -> Any:
+    """Arena view, camera view, time series, serial and event logs."""
+    import rerun.blueprint as rrb
+
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(
+                rrb.Spatial2DView(name="arena", origin="/", contents=["world/**"]),
+                rrb.TextLogView(name="serial", origin="serial/log"),
+                row_shares=[3, 1],
+            ),
+            rrb.Vertical(
+                rrb.Spatial2DView(name="camera", origin="camera"),
+                rrb.TimeSeriesView(name="wheel speeds", origin="speeds"),
+                rrb.TimeSeriesView(name="proximity", origin="sensors/proximity"),
+                rrb.TimeSeriesView(name="ambient", origin="sensors/ambient"),
+                rrb.Tabs(
+                    rrb.TextLogView(name="events", origin="events"),
+                    rrb.Spatial2DView(name="EKM map", origin="ekm/map"),
+                    rrb.TimeSeriesView(name="EKM", origin="ekm", contents=["ekm/winner"]),
+                    rrb.TextDocumentView(name="summary", origin="summary"),
+                ),
+            ),
+            column_shares=[3, 2],
+        ),
+        collapse_panels=False,
+    )

@@ -1,0 +1,276 @@
+"""Recording a run: what goes in comes back out of the file, even after a crash."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import subprocess
+import sys
+import warnings
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from recording_runs import LOST_FRAMES, TARGET, record
+from rerun.chunk import RrdReader
+
+from khepera_hil.inspect_rrd import read_recording
+from khepera_hil.recording import Recorder, RecorderConfig, add_recording_args, default_rrd_path
+from khepera_hil.robot import Frame, Observation, Pose, TrackingStatus, WheelSpeeds
+
+HERE = Path(__file__).parent
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    path = tmp_path_factory.mktemp("rec") / "run.rrd"
+    run = record(path, flush_every_steps=7)
+    return path, run, read_recording(path)
+
+
+def test_every_entity_of_the_layout_is_there(recorded):
+    _, _, data = recorded
+    for entity in [
+        "world/robot/truth",
+        "world/robot/camera",
+        "world/robot/truth/path",
+        "world/robot/proximity",
+        "world/robot/ambient",
+        "world/target",
+        "speeds/commanded/left",
+        "speeds/commanded/right",
+        "speeds/measured/left",
+        "speeds/measured/right",
+        "sensors/proximity",
+        "sensors/ambient",
+        "camera/image",
+        "camera/markers",
+        "camera/tracked",
+        "camera/status",
+        "ekm/winner",
+        "ekm/fan_in",
+        "ekm/fan_out",
+        "serial/log",
+        "events",
+    ]:
+        assert entity in data.series, entity
+    for entity in ["world/arena", "world/obstacles", "world/lamps", "summary"]:
+        assert entity in data.static, entity
+    assert data.complete and not data.truncated
+
+
+def test_every_series_is_on_all_three_timelines(recorded):
+    _, run, data = recorded
+    for entity, s in data.series.items():
+        assert len(s) > 0, entity
+        assert set(s.steps) <= set(run.steps), entity
+        np.testing.assert_allclose(s.sim_s, s.steps * 0.1, atol=1e-9, err_msg=entity)
+        assert np.all(s.wall_ns > 1_600_000_000 * 10**9), entity
+        assert np.all(np.diff(s.steps) >= 0), entity
+
+
+def test_poses_speeds_and_sensors_read_back_as_logged(recorded):
+    _, run, data = recorded
+    steps, truth = data.poses("truth")
+    assert list(steps) == run.steps
+    expected = np.array([[p.x_mm, p.y_mm, p.theta_rad] for p in run.truth])
+    np.testing.assert_allclose(truth, expected, atol=1e-3)
+    cam_steps, cam = data.poses("camera")
+    assert list(cam_steps) == [s for s, _ in run.camera]
+    assert not set(cam_steps) & LOST_FRAMES
+    np.testing.assert_allclose(cam[:, :2], [[p.x_mm, p.y_mm] for _, p in run.camera], atol=1e-3)
+    _, left = data.scalars("speeds/commanded/left")
+    _, right = data.scalars("speeds/measured/right")
+    assert list(left[:, 0]) == [c.left for c in run.commanded]
+    assert list(right[:, 0]) == [m.right for m in run.measured]
+    _, prox = data.scalars("sensors/proximity")
+    _, amb = data.scalars("sensors/ambient")
+    np.testing.assert_array_equal(prox, np.array(run.proximity, dtype=float))
+    np.testing.assert_array_equal(amb, np.array(run.ambient, dtype=float))
+    _, winners = data.scalars("ekm/winner")
+    assert list(winners[:, 0]) == run.winners
+    target = data.series["world/target"].column("Points2D:positions")[-1]
+    assert target == pytest.approx([TARGET.x_mm, TARGET.y_mm])
+
+
+def test_trajectory_ends_at_the_last_pose(recorded):
+    _, run, data = recorded
+    strip = data.series["world/robot/truth/path"].column("LineStrips2D:strips")[-1]
+    assert strip[0] == pytest.approx([run.truth[0].x_mm, run.truth[0].y_mm])
+    assert strip[-1] == pytest.approx([run.truth[-1].x_mm, run.truth[-1].y_mm], abs=1e-3)
+    assert len(strip) == len(run.truth)
+
+
+def test_serial_traffic_is_text_with_retries_and_errors_as_warnings(recorded):
+    _, run, data = recorded
+    log = data.series["serial/log"]
+    assert log.column("command") == [e.command for e in run.serial]
+    levels = log.column("TextLog:level")
+    texts = log.column("TextLog:text")
+    for e, level, text in zip(run.serial, levels, texts, strict=True):
+        assert text.startswith(e.command)
+        bad = e.error is not None or e.attempt > 1
+        assert level == ("WARN" if bad else "INFO"), text
+        assert (e.error or e.reply) in text
+    assert "D,4,4 !! timeout" not in texts  # commands carry their real arguments
+    assert any("(attempt 2)" in t for t in texts)
+
+
+def test_frames_are_jpeg_of_the_logged_size_with_marker_outlines(recorded):
+    path, run, data = recorded
+    assert len(data.series["camera/image"]) == run.frames
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        chunks = [c for c in RrdReader(path).stream() if c.entity_path == "/camera/image"]
+    blob = chunks[0].to_record_batch().column("EncodedImage:blob").to_pylist()[0][0]
+    image = cv2.imdecode(np.frombuffer(bytes(blob), np.uint8), cv2.IMREAD_COLOR)
+    assert image.shape == (240, 320, 3)
+    markers = data.series["camera/markers"]
+    counts = [len(v or []) for v in markers.values["LineStrips2D:strips"]]
+    assert counts == [0 if s in LOST_FRAMES else 1 for s in markers.steps]
+    _, tracked = data.scalars("camera/tracked")
+    assert [s for s, t in zip(run.steps, tracked[:, 0], strict=True) if t == 0] == sorted(
+        LOST_FRAMES
+    )
+    events = data.series["events"].column("TextLog:text")
+    assert sum(t.startswith("tracking lost") for t in events) == 3
+
+
+def test_run_property_summary_and_blueprint(recorded):
+    path, _run, data = recorded
+    assert data.properties["run"]["name"] == "synthetic"
+    assert "synthetic" in data.properties["run"]["argv"]
+    assert '"steps": 40' in data.static["summary"]["summary_json"][0]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        assert RrdReader(path).blueprints(), "the default blueprint is in the file"
+
+
+def test_frames_wider_than_the_limit_are_downscaled(tmp_path):
+    path = tmp_path / "big.rrd"
+    with Recorder.open("big", path=path, config=RecorderConfig(frame_width_px=320)) as rec:
+        rec.set_step(0, 0.0)
+        image = np.zeros((480, 1280, 3), np.uint8)
+        obs = Observation(0.0, Pose(1, 2, 0), None, TrackingStatus.OK)
+        rec.log_frame(Frame(image, 0.0, 0), obs, [(0, np.array([[640, 240]] * 4))])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        chunk = next(c for c in RrdReader(path).stream() if c.entity_path == "/camera/image")
+    blob = chunk.to_record_batch().column("EncodedImage:blob").to_pylist()[0][0]
+    assert cv2.imdecode(np.frombuffer(bytes(blob), np.uint8), cv2.IMREAD_COLOR).shape[:2] == (
+        120,
+        320,
+    )
+    strips = read_recording(path).series["camera/markers"].column("LineStrips2D:strips")
+    assert strips[0][0] == pytest.approx([160.0, 60.0])
+
+
+def test_two_recorders_in_one_process_stay_apart(tmp_path):
+    a, b = Recorder.open("a", path=tmp_path / "a.rrd"), Recorder.open("b", path=tmp_path / "b.rrd")
+    for step in range(3):
+        a.set_step(step, step)
+        b.set_step(step, step)
+        a.log_speeds(WheelSpeeds(1, 1))
+        b.log_speeds(WheelSpeeds(2, 2))
+    a.close()
+    b.close()
+    da, db = read_recording(tmp_path / "a.rrd"), read_recording(tmp_path / "b.rrd")
+    assert list(da.scalars("speeds/commanded/left")[1][:, 0]) == [1, 1, 1]
+    assert list(db.scalars("speeds/commanded/left")[1][:, 0]) == [2, 2, 2]
+    assert da.recording_id != db.recording_id
+
+
+def _parse(argv):
+    p = argparse.ArgumentParser()
+    add_recording_args(p)
+    return p.parse_args(argv)
+
+
+def test_no_record_writes_nothing_and_every_call_is_a_no_op(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    rec = Recorder.from_args(_parse(["--no-record"]), "goto")
+    assert rec.path is None and not rec.enabled
+    rec.set_step(0, 0.0)
+    rec.log_arena(1000, 750, [], [])
+    rec.log_pose("truth", Pose(0, 0, 0))
+    rec.log_pose("nonsense", Pose(0, 0, 0))  # disabled: not even checked
+    rec.log_target(TARGET)
+    rec.log_speeds(WheelSpeeds(1, 2), WheelSpeeds(1, 2))
+    rec.log_sensors([0] * 8, [0] * 8)
+    rec.log_frame(Frame(np.zeros((4, 4, 3), np.uint8), 0.0, 0), Observation(0, None, None, "x"))
+    rec.log_ekm_decision(0, [0], [0], [0])
+    rec.log_ekm_map(object())
+    rec.log_serial(object())
+    rec.log_event("hello")
+    rec.log_summary({"a": 1})
+    rec.flush()
+    rec.close()
+    assert list(tmp_path.iterdir()) == []
+    assert not Recorder.disabled().enabled
+
+
+def test_default_path_is_a_timestamped_file_under_runs(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    args = _parse([])
+    assert (args.rrd, args.spawn, args.connect, args.no_record) == (None, False, None, False)
+    with Recorder.from_args(args, "goto") as rec:
+        assert rec.path.parent == Path("runs") and rec.path.name.startswith("goto-")
+        rec.set_step(0, 0.0)
+        rec.log_event("started")
+    assert (tmp_path / rec.path).stat().st_size > 0
+    assert default_rrd_path("goto") != rec.path  # never the same file twice
+    explicit = _parse(["--rrd", str(tmp_path / "x" / "mine.rrd")])
+    with Recorder.from_args(explicit, "goto") as rec:
+        assert rec.path == tmp_path / "x" / "mine.rrd"
+
+
+def test_bad_pose_kind_and_level_are_refused(tmp_path):
+    with Recorder.open("bad", path=tmp_path / "bad.rrd") as rec:
+        with pytest.raises(ValueError, match="pose kind"):
+            rec.log_pose("gps", Pose(0, 0, 0))
+        with pytest.raises(ValueError, match="log level"):
+            rec.log_event("x", "LOUD")
+
+
+def _child(path: Path, n: int, pause: int, mode: str) -> subprocess.Popen:
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(HERE), *sys.path])}
+    return subprocess.Popen(
+        [sys.executable, str(HERE / "recording_runs.py"), str(path), str(n), str(pause), mode],
+        stdout=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
+
+
+def _kill_after_flush(proc: subprocess.Popen, pause: int) -> None:
+    try:
+        assert proc.stdout.readline().strip() == f"flushed {pause}"
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=30)
+
+
+def test_a_run_killed_mid_way_is_readable_up_to_the_kill(tmp_path):
+    path = tmp_path / "crash.rrd"
+    proc = _child(path, 100, 23, "hang")
+    _kill_after_flush(proc, 23)
+    assert proc.returncode == -signal.SIGKILL
+    data = read_recording(path)
+    assert not data.complete and not data.truncated
+    steps, _truth = data.poses("truth")
+    assert list(steps) == list(range(24))
+    assert len(data.series["camera/image"]) == 24
+    assert len(data.series["serial/log"]) >= 48
+    assert "summary" not in data.static
+
+
+def test_a_run_killed_while_logging_is_readable_up_to_its_last_flush(tmp_path):
+    path = tmp_path / "crash2.rrd"
+    proc = _child(path, 100_000, 30, "run")
+    _kill_after_flush(proc, 30)
+    data = read_recording(path, partial=True)
+    steps, _ = data.poses("truth")
+    assert list(steps[:31]) == list(range(31))
+    assert np.all(np.diff(steps) == 1)
