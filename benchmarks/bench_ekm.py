@@ -85,12 +85,9 @@ def main() -> int:
     speedup = min(theirs_s) / min(ours_s)
 
     print(f"training: 6x6 map, {N_EXAMPLES} examples, {steps} steps, best of {REPEATS}")
-    print(
-        f"  EKM (ours)       {1e3 * min(ours_s):8.1f} ms   {1e6 * min(ours_s) / steps:5.2f} us/step"
-    )
-    print(
-        f"  MiniSom 4-D      {1e3 * min(theirs_s):8.1f} ms   {1e6 * min(theirs_s) / steps:5.2f} us/step"
-    )
+    for label, times in (("EKM (ours)", ours_s), ("MiniSom 4-D", theirs_s)):
+        best = min(times)
+        print(f"  {label:16s} {1e3 * best:8.1f} ms   {1e6 * best / steps:5.2f} us/step")
     print(f"  speed-up         {speedup:8.2f} x   (target >= {TARGET_SPEEDUP} x)")
     print("quantisation error, normalised 4-D space (same measure for both):")
     print(f"  EKM (ours)       {qe_ours:8.4f}")
