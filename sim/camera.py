@@ -19,13 +19,16 @@ import cv2
 import numpy as np
 
 from khepera_hil.robot import CameraError, Frame, FrameSource, Point, Pose
-from vision.markers import MarkerLayout, aruco_dictionary, marker_image
+from vision.markers import (
+    QUIET_ZONE_CELLS,
+    MarkerLayout,
+    aruco_dictionary,
+    card_side_mm,
+    marker_image,
+)
 
 if TYPE_CHECKING:
     from sim.world import World
-
-QUIET_CELLS = 1
-"""White quiet zone around every printed marker, in marker cells (the sheet prints the same)."""
 
 CELL_TEXELS = 16
 """Texture pixels per marker cell: cell edges fall on texel edges, so bilinear warps are exact."""
@@ -633,12 +636,6 @@ def _floor_texture(cam: SyntheticCamera, seed: int) -> tuple[np.ndarray, np.ndar
     return tex, tex_to_floor
 
 
-def card_side_mm(layout: MarkerLayout, marker_side_mm: float) -> float:
-    """Side of a printed marker card: the marker plus its white quiet zone."""
-    cells = aruco_dictionary(layout).markerSize + 2
-    return marker_side_mm * (cells + 2 * QUIET_CELLS) / cells
-
-
 def line_kernel(length_px: float, direction: np.ndarray) -> np.ndarray:
     """Normalised motion-blur kernel: a segment length_px long along a unit direction."""
     half = length_px / 2
@@ -675,7 +672,7 @@ def _card_texture(layout: MarkerLayout, marker_id: int) -> tuple[np.ndarray, flo
     """(BGRA texture, card side mm) of a marker with its quiet zone, as printed."""
     cells = aruco_dictionary(layout).markerSize + 2
     grey = marker_image(layout, marker_id, cells * CELL_TEXELS)
-    q = QUIET_CELLS * CELL_TEXELS
+    q = QUIET_ZONE_CELLS * CELL_TEXELS
     grey = cv2.copyMakeBorder(grey, q, q, q, q, cv2.BORDER_CONSTANT, value=255)
     side = {layout.robot_id: layout.robot_side_mm, layout.target_id: layout.target_side_mm}.get(
         marker_id, layout.corner_side_mm

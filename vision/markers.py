@@ -94,3 +94,13 @@ def marker_image(layout: MarkerLayout, marker_id: int, side_px: int) -> np.ndarr
     import cv2
 
     return cv2.aruco.generateImageMarker(aruco_dictionary(layout), marker_id, side_px, borderBits=1)
+
+
+QUIET_ZONE_CELLS = 1
+"""White margin printed around every marker, in marker cells; the camera renders the same."""
+
+
+def card_side_mm(layout: MarkerLayout, marker_side_mm: float) -> float:
+    """Side of a printed marker card: the marker (black border included) plus its quiet zone."""
+    cells = aruco_dictionary(layout).markerSize + 2
+    return marker_side_mm * (cells + 2 * QUIET_ZONE_CELLS) / cells

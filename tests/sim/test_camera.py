@@ -15,10 +15,9 @@ from sim.camera import (
     PAPER_WHITE,
     CameraConfig,
     SyntheticCamera,
-    card_side_mm,
 )
 from sim.world import Box, Lamp, World, WorldConfig
-from vision.markers import MarkerLayout, aruco_dictionary
+from vision.markers import MarkerLayout, aruco_dictionary, card_side_mm
 
 LAYOUT = MarkerLayout()
 CLEAN = CameraConfig(noise_sigma=0.0, motion_blur=False)
