@@ -109,6 +109,8 @@ class FaultInjector:
         """The chunks a reply goes out as (none when dropped or held back)."""
         if not reply:
             return []
+        if not self.config.active and not self._held:
+            return [Chunk(reply)]
         with self._lock:
             if self._hit("drop"):
                 return []

@@ -151,3 +151,67 @@ def test_emulate_rejects_bad_arguments(args, word):
         timeout=20,
     )
     assert done.returncode == 2 and word in done.stderr and done.stdout == ""
+
+
+# --- through the driver ---
+
+
+@pytest.mark.parametrize("transport", ["pty", "inprocess"])
+def test_the_driver_runs_every_command_against_the_emulator(transport):
+    from drivers.khepera import Khepera, MotorMode
+
+    clock = SimClock()
+    world = World(load_world(), clock)
+    turrets = {2: lambda cmd: f"ack {cmd}"}
+    with Emulator(world, transport=transport, turrets=turrets) as emu, Khepera(emu.port) as bot:
+        assert (bot.versions().bios, bot.versions().protocol) == ("5.02", "5.01")
+        bot.set_speed_pid(3000, 700, 90)
+        bot.set_position_pid(2900, 10, 3900)
+        assert emu.device.speed_pid == (3000, 700, 90)
+        assert emu.device.position_pid == (2900, 10, 3900)
+        bot.set_counters(0, 0)
+        bot.set_speed(20, -20)
+        clock.sleep(0.5)
+        assert (bot.read_speed().left, bot.read_speed().right) == (20, -20)
+        left, right = bot.read_position()
+        assert abs(left - 1000) <= 2 and abs(right + 1000) <= 2
+        bot.set_profile(40, 64, 40, 64)
+        bot.set_position(left + 500, right + 500)
+        assert bot.motor_status().left_mode is MotorMode(1)
+        clock.sleep(5.0)
+        assert bot.motor_status().on_target
+        assert abs(bot.read_position()[0] - (left + 500)) <= 2
+        bot.set_pwm(100, 100)
+        assert bot.motor_status().left_mode is MotorMode(2)
+        assert 0 <= bot.read_adc(3) <= 1023
+        assert len(bot.read_proximity()) == 8 and len(bot.read_ambient()) == 8
+        bot.set_led(1, 1)
+        bot.write_bus(77, 12)
+        assert bot.read_bus(12) == 77 and emu.device.leds == [0, 1]
+        assert bot.turret(2, "R,1") == "ack R,1"
+        bot.set_speed(30, 30)
+    assert world.measured_speed() == (0, 0)
+
+
+def test_the_driver_never_returns_another_commands_data_through_faults():
+    from drivers.khepera import Khepera, KheperaError
+
+    world = World(load_world(), SimClock())
+    faults = FaultConfig(
+        drop=0.05, garbage=0.05, late=0.05, split=0.1, merge=0.05, reset=0.02, seed=11, late_s=0.08
+    )
+    with Emulator(world, transport="inprocess", faults=faults) as emu:
+        bot = Khepera(emu.port, timeout_margin_s=0.03, quiet_s=0.02, retries=4)
+        with bot:
+            ok = 0
+            for i in range(60):
+                addr, value = i % 64, (i * 37) % 256
+                emu.device.bus[addr] = value  # behind the driver's back: a reset may clear it
+                try:
+                    got = bot.read_bus(addr)
+                except KheperaError:
+                    continue
+                assert got in (value, 0)
+                ok += 1
+            assert ok >= 50
+        assert sum(emu.faults.counts.values()) >= 10
