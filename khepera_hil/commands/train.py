@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Callable
 from typing import Any
 
 DEFAULT_GRID = "6x6"
@@ -47,26 +48,23 @@ def parse_grid(text: str) -> tuple[int, int]:
     return rows, cols
 
 
-def positive_int(text: str) -> int:
-    """An integer >= 1, or an argparse error."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{value} must be >= 1")
-    return value
+def _ranged(kind: type, ok: Callable[[Any], bool], rule: str) -> Callable[[str], Any]:
+    """An argparse type: ``kind(text)`` that must satisfy ``ok``, else an argparse error."""
+
+    def parse(text: str) -> Any:
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not {kind.__name__}") from None
+        if not ok(value):
+            raise argparse.ArgumentTypeError(f"{value} must be {rule}")
+        return value
+
+    return parse
 
 
-def holdout_fraction(text: str) -> float:
-    """A share in [0, 1), or an argparse error."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not 0.0 <= value < 1.0:
-        raise argparse.ArgumentTypeError(f"{value} must be in [0, 1)")
-    return value
+positive_int = _ranged(int, lambda v: v >= 1, ">= 1")
+holdout_fraction = _ranged(float, lambda v: 0.0 <= v < 1.0, "in [0, 1)")
 
 
 def run(args: argparse.Namespace) -> int:
