@@ -146,18 +146,19 @@ def read_recording(path: str | Path, *, partial: bool = False) -> RecordingData:
         return _read(path, readable, truncated)
 
 
-def _open(path: Path, shown: Path) -> tuple[Any, bool]:
-    """An RrdReader on ``path`` and whether the file has its footer (the writer closed it)."""
+def _open(path: Path, shown: Path) -> tuple[Any, list[Any], bool]:
+    """An RrdReader on ``path``, its recordings, whether it has its footer (writer closed it)."""
     from rerun.chunk import RrdReader
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
             reader = RrdReader(path)
+            recordings = reader.recordings()
         except (RuntimeError, ValueError, OSError) as e:
             raise _classify(shown, e) from e
     complete = not any("footer" in str(w.message) for w in caught)
-    return reader, complete
+    return reader, recordings, complete
 
 
 def _classify(path: Path, e: Exception) -> RecordingReadError:
@@ -224,8 +225,7 @@ class _Limited:
 
 
 def _read(shown: Path, path: Path, truncated: bool) -> RecordingData:
-    reader, complete = _open(path, shown)
-    recordings = reader.recordings()
+    reader, recordings, complete = _open(path, shown)
     if not recordings:
         raise ForeignFileError(f"{shown}: a rerun file without a recording in it")
     entry = recordings[0]
