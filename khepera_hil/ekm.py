@@ -651,7 +651,10 @@ class ExtendedKohonenMap:
 
     def _batch(self, a: Any, dim: int, name: str) -> tuple[np.ndarray, bool]:
         """``a`` as an (n, dim) float array, and whether it was a single vector."""
-        arr = np.asarray(a, dtype=float)
+        try:
+            arr = np.asarray(a, dtype=float)
+        except (TypeError, ValueError) as e:
+            raise ShapeError(f"{name} is not an array of numbers ({e})") from e
         single = arr.ndim == 1
         arr = arr[None, :] if single else arr
         if arr.ndim != 2 or arr.shape[1] != dim or arr.shape[0] == 0:

@@ -7,6 +7,8 @@ import zipfile
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from khepera_hil.ekm import (
     ExtendedKohonenMap,
@@ -372,3 +374,37 @@ def test_grid_edges_join_grid_neighbours():
         (3, 4),
         (4, 5),
     ]
+
+
+def test_non_numeric_queries_give_shape_errors(trained):
+    ekm, _, _ = trained
+    with pytest.raises(ShapeError, match="not an array of numbers"):
+        ekm.forward(["left", "right"])
+
+
+def reference_ordered_winner(fan_out, target, order, tols):
+    """Brute force, one neuron at a time: filter by tolerance, then the last component decides."""
+    alive = list(range(len(fan_out)))
+    for component, tol in zip(order, tols, strict=True):
+        errors = {j: abs(target[component] - fan_out[j][component]) for j in alive}
+        best = min(errors.values())
+        last = errors
+        alive = [j for j in alive if errors[j] <= best + tol]
+    return min(alive, key=lambda j: (last[j], j))
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    fan_out=st.lists(
+        st.tuples(st.integers(-5, 5), st.integers(0, 8)), min_size=6, max_size=6
+    ),  # coarse values make ties and tolerance edges common
+    target=st.tuples(st.integers(-6, 6), st.integers(-1, 9)),
+    tols=st.tuples(st.sampled_from([0.0, 0.5, 1.0, 2.5]), st.sampled_from([0.0, 1.0])),
+    first=st.sampled_from([0, 1]),
+)
+def test_ordered_competition_matches_a_brute_force_reference(fan_out, target, tols, first):
+    fan_out = [tuple(float(v) for v in f) for f in fan_out]
+    ekm = ExtendedKohonenMap.from_weights(2, 3, np.arange(12.0).reshape(6, 2), fan_out)
+    order = (first, 1 - first)
+    expected = reference_ordered_winner(fan_out, [float(v) for v in target], order, tols)
+    assert ekm.winner_backward(np.array(target, float), order=order, tol=tols) == expected
