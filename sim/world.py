@@ -374,7 +374,7 @@ class World:
         )
         self._wheels = (_Wheel(), _Wheel())
         self._t = clock.now()
-        self._pose = config.start
+        self._pose = Pose(config.start.x_mm, config.start.y_mm, wrap_angle(config.start.theta_rad))
         self._collisions = 0
         self._in_contact = False
         self._cache: dict[str, tuple[int, tuple[int, ...]]] = {}
@@ -382,11 +382,10 @@ class World:
     # ---- ground truth ------------------------------------------------------------------------
 
     def pose(self) -> Pose:
-        """The robot's true pose now."""
+        """The robot's true pose now (heading in (-pi, pi])."""
         with self._lock:
             self._sync()
-            p = self._pose
-            return Pose(p.x_mm, p.y_mm, wrap_angle(p.theta_rad))
+            return self._pose
 
     def velocity(self) -> tuple[float, float]:
         """(v_mm_s, omega_rad_s) the wheels drive now, for motion blur (slip not subtracted)."""
@@ -401,7 +400,8 @@ class World:
             self._sync()
             if self.clearance_mm(pose.point) < -1e-6:
                 raise ValueError(f"pose {pose} puts the robot into a wall or obstacle")
-            self._pose, self._in_contact = pose, False
+            self._pose = Pose(pose.x_mm, pose.y_mm, wrap_angle(pose.theta_rad))
+            self._in_contact = False
 
     def clearance_mm(self, point: Point) -> float:
         """Gap from the body's edge to the nearest wall or obstacle, the robot at ``point``."""
@@ -482,6 +482,15 @@ class World:
                 if wheel.mode == POSITION_MODE:
                     wheel.run_to(wheel.target)
 
+    def reset_motors(self) -> None:
+        """What a ROM restart does to the motors: stopped, counters 0, the reset ``J`` profile."""
+        with self._lock:
+            self._sync()
+            for wheel in self._wheels:
+                wheel.run_speed(0.0, SPEED_MODE)
+                wheel.counter, wheel.target, wheel.noise = 0.0, 0.0, 0.0
+                wheel.max_speed, wheel.accel = RESET_PROFILE
+
     def counters(self) -> tuple[int, int]:
         """Encoder pulses (what the wheels turned, not what they rolled), 32-bit wrapped."""
         with self._lock:
@@ -539,6 +548,8 @@ class World:
             dl, dr = self._wheels[0].advance(dt) * fl, self._wheels[1].advance(dt) * fr
             self._move(dl, dr, dt)
             self._t = t if dt == left else self._t + dt
+        p = self._pose
+        self._pose = Pose(p.x_mm, p.y_mm, wrap_angle(p.theta_rad))
 
     def _ground_factors(self) -> tuple[float, float]:
         r = self.config.robot

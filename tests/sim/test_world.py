@@ -198,6 +198,20 @@ def test_pwm_mode_is_proportional():
     assert world.counters() == (1270, round(-128 * 127 / 255 * 10))
 
 
+def test_reset_motors_stops_and_restores_the_profile():
+    world, clock = make()
+    world.set_profile(5, 5, 5, 5)
+    world.set_speed(40, 40)
+    clock.sleep(0.5)
+    world.reset_motors()
+    assert world.counters() == (0, 0) and world.measured_speed() == (0, 0)
+    world.set_position_target(2000, 2000)
+    clock.sleep(1.79)
+    assert world.motor_status()[0] == 0
+    clock.sleep(0.02)
+    assert world.motor_status() == (1, 1, 0, 1, 1, 0)  # the 1.8 s of the reset profile
+
+
 # ---- collisions ------------------------------------------------------------------------------
 
 
@@ -224,6 +238,16 @@ def test_the_body_slides_along_a_wall_it_meets_at_an_angle():
     p = world.pose()
     assert p.x_mm == pytest.approx(1000 - R, abs=1e-6)
     assert p.y_mm > 300 + 400 * 2.0 * 0.5 * 0.9
+
+
+def test_teleporting_into_an_obstacle_is_refused():
+    world, _ = make(obstacles=(Box(100, 100, 200, 200),))
+    with pytest.raises(ValueError, match="obstacle"):
+        world.set_pose(Pose(210, 150, 0))
+    with pytest.raises(ValueError, match="wall"):
+        world.set_pose(Pose(10, 400, 0))
+    world.set_pose(Pose(200 + R, 150, 0))
+    assert world.clearance_mm(world.pose().point) == pytest.approx(0)
 
 
 @pytest.mark.parametrize(
