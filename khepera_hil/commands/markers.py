@@ -1,0 +1,77 @@
+"""``khepera-hil markers``: write the printable marker sheet (PNG pages or a PDF) at true size."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+SHEET_KINDS = (".png", ".pdf")
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "markers",
+        help="write the printable marker sheet (robot, target, corners, scale bar)",
+        description=(
+            "Write every marker of the layout at true size on A4 pages: the robot's top marker, "
+            "the target marker and the four arena-corner markers, each with its white quiet "
+            "zone, a cut line and a label, plus a 100 mm scale bar on every page to check the "
+            "print. PDF: one multi-page file. PNG: NAME.png, NAME-2.png, ... (with DPI set)."
+        ),
+    )
+    p.add_argument("--out", required=True, type=sheet_path, help="FILE.png or FILE.pdf")
+    p.add_argument("--layout", type=Path, default=None, help="marker layout JSON (defaults)")
+    p.add_argument("--arena", type=arena_spec, default=None, help="arena WxH in mm (1000x750)")
+    p.add_argument("--dpi", type=dpi_value, default=300, help="print resolution (300)")
+    p.set_defaults(func=run)
+
+
+def sheet_path(text: str) -> Path:
+    """An output path ending in .png or .pdf; argparse error otherwise."""
+    path = Path(text)
+    if path.suffix.lower() not in SHEET_KINDS:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} must end in .png or .pdf (got {path.suffix or 'no extension'!r})"
+        )
+    return path
+
+
+def arena_spec(text: str) -> str:
+    """A ``WxH`` arena size in mm, checked now so the error names the option."""
+    from vision.markers import parse_arena
+
+    try:
+        parse_arena(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+    return text
+
+
+def dpi_value(text: str) -> int:
+    try:
+        dpi = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if not 72 <= dpi <= 2400:
+        raise argparse.ArgumentTypeError(f"{dpi} must be between 72 and 2400")
+    return dpi
+
+
+def run(args: argparse.Namespace) -> int:
+    from vision.markers import MarkerLayout
+    from vision.sheet import write_sheet
+
+    layout = MarkerLayout.load(args.layout) if args.layout else MarkerLayout()
+    if args.arena:
+        layout = layout.with_arena(args.arena)
+    written = write_sheet(args.out, layout, dpi=args.dpi)
+    for path in written:
+        print(path)
+    print(
+        f"printed at {args.dpi} dpi, A4: print at 100 % (no fit-to-page) and check that the "
+        "scale bar measures 100 mm",
+        file=sys.stderr,
+    )
+    return 0
