@@ -1,0 +1,122 @@
+"""A Khepera and its overhead camera wired into one :class:`~khepera_hil.robot.Robot`.
+
+The same class serves a real robot on a serial port and the built-in emulator: it owns a
+serial driver, a camera frame source and a tracker, and records what passes through it. On the
+emulator it also holds the world, for ground truth in recordings and scores — never for control.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
+
+from khepera_hil.clock import Clock
+from khepera_hil.robot import (
+    Frame,
+    FrameDropped,
+    FrameSource,
+    Observation,
+    Robot,
+    TrackingStatus,
+    WheelSpeeds,
+)
+
+if TYPE_CHECKING:
+    from drivers.khepera import Khepera
+    from khepera_hil.recording import Recorder
+    from vision.tracker import Tracker
+
+log = logging.getLogger(__name__)
+
+
+class Rig(Robot):
+    """Robot = serial driver + camera + tracker + clock, with a recorder on every call."""
+
+    def __init__(
+        self,
+        driver: Khepera,
+        camera: FrameSource,
+        tracker: Tracker,
+        clock: Clock,
+        *,
+        recorder: Recorder | None = None,
+        world: Any = None,
+        on_close: tuple[Callable[[], None], ...] = (),
+    ) -> None:
+        from khepera_hil.recording import Recorder
+
+        self.driver = driver
+        self.camera = camera
+        self.tracker = tracker
+        self.recorder = recorder or Recorder.disabled()
+        self.world = world
+        self.last_observation: Observation | None = None
+        self.last_frame: Frame | None = None
+        self._clock = clock
+        self._on_close = on_close
+        self._closed = False
+        self._step = 0
+        driver.add_listener(self.recorder.log_serial)
+
+    @property
+    def clock(self) -> Clock:
+        return self._clock
+
+    def mark_step(self, step: int) -> None:
+        """Start control step ``step`` on the recording's timelines; log the true pose if known."""
+        self._step = step
+        self.recorder.set_step(step, self._clock.now())
+        if self.world is not None:
+            self.recorder.log_pose("truth", self.world.pose())
+
+    def set_speeds(self, left: float, right: float) -> WheelSpeeds:
+        sent = WheelSpeeds.clipped(left, right)
+        self.driver.set_speed(sent.left, sent.right)
+        self.recorder.log_speeds(sent)
+        return sent
+
+    def read_speeds(self) -> WheelSpeeds:
+        return self.driver.read_speed()
+
+    def read_proximity(self) -> tuple[int, ...]:
+        return self.driver.read_proximity()
+
+    def read_ambient(self) -> tuple[int, ...]:
+        return self.driver.read_ambient()
+
+    def read_counters(self) -> tuple[int, int]:
+        return self.driver.read_position()
+
+    def observe(self) -> Observation:
+        try:
+            frame = self.camera.read()
+        except FrameDropped as e:
+            obs = Observation(self._clock.now(), None, None, TrackingStatus.NO_FRAME, str(e))
+            self.recorder.log_event(f"camera frame dropped: {e}", "WARN")
+            self.last_observation = obs
+            return obs
+        obs = self.tracker.track(frame)
+        self.last_frame, self.last_observation = frame, obs
+        self.recorder.log_frame(frame, obs, self.tracker.last_detections)
+        if obs.robot is not None:
+            self.recorder.log_pose("camera", obs.robot)
+        if obs.target is not None:
+            self.recorder.log_target(obs.target)
+        return obs
+
+    def close(self) -> None:
+        """Stop the motors first, then release everything; safe to call twice."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self.driver.stop()
+        except Exception as e:  # the port may already be gone; the driver's own exit guard retries
+            log.warning("could not stop the motors on close: %s", e)
+        finally:
+            for release in (self.driver.close, self.camera.close, *self._on_close):
+                with contextlib.suppress(Exception):
+                    release()
+            self.recorder.close()
