@@ -571,6 +571,8 @@ class ExtendedKohonenMap:
     def load(cls, path: str | os.PathLike[str]) -> ExtendedKohonenMap:
         """Read a map written by :meth:`save`; ModelFileError if it is not one."""
         path = Path(path)
+        if path.is_file() and not zipfile.is_zipfile(path):
+            raise ModelFileError(f"{path}: corrupt or truncated model file (not an .npz archive)")
         try:
             with np.load(path, allow_pickle=False) as data:
                 contents = {name: np.array(data[name]) for name in (*_ARRAYS, "metadata")}

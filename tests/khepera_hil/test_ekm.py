@@ -408,3 +408,15 @@ def test_ordered_competition_matches_a_brute_force_reference(fan_out, target, to
     order = (first, 1 - first)
     expected = reference_ordered_winner(fan_out, [float(v) for v in target], order, tols)
     assert ekm.winner_backward(np.array(target, float), order=order, tol=tols) == expected
+
+
+@pytest.mark.parametrize("init", ["random", "grid"])
+@pytest.mark.parametrize("in_dim", [1, 3])
+def test_other_dimensions_work_too(init, in_dim):
+    rng = np.random.default_rng(2)
+    X = rng.uniform(-1, 1, (600, in_dim))
+    Y = np.stack([np.sin(X.sum(1)), 10.0 * X[:, 0], X[:, -1] ** 2], axis=1)
+    ekm = ExtendedKohonenMap(5, 5, in_dim, 3, seed=1, init=init).fit(X, Y)
+    bound = 0.2 if in_dim == 1 else 0.8  # 25 neurons quantise a cube coarsely
+    assert np.all(ekm.forward_rmse(X, Y) < bound * Y.std(0))
+    assert ekm.backward(Y[:4]).shape == (4, in_dim)
