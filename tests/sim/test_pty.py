@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import itertools
 import os
 import time
 
@@ -114,7 +113,8 @@ def test_input_is_accepted_no_faster_than_the_baud_rate(device):
     receive = link.receive
 
     def stamped(data: bytes):
-        seen.append(time.monotonic())
+        if data.endswith(b"\n"):  # a whole line, not a partial read's tail
+            seen.append(time.monotonic())
         return receive(data)
 
     link.receive = stamped
@@ -128,9 +128,9 @@ def test_input_is_accepted_no_faster_than_the_baud_rate(device):
             elapsed = time.monotonic() - t0
         ct = char_time_s(9600)
         assert replies == b"d\r\n" * 12
-        assert elapsed >= len(burst) * ct
-        gaps = [b - a for a, b in itertools.pairwise(seen)]
-        assert min(gaps) >= 8 * ct * 0.95
+        # line i is seen no earlier than its last byte could have arrived
+        assert all(t >= t0 + 8 * (i + 1) * ct for i, t in enumerate(seen))
+        assert len(burst) * ct <= elapsed < 2 * (len(burst) + len(replies)) * ct
     finally:
         transport.close()
 
