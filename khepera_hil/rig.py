@@ -99,7 +99,7 @@ class Rig(Robot):
             return obs
         obs = self.tracker.track(frame)
         self.last_frame, self.last_observation = frame, obs
-        self.recorder.log_frame(frame, obs, self.tracker.last_detections)
+        self.recorder.log_frame(frame, obs, self.tracker.detections)
         if obs.robot is not None:
             self.recorder.log_pose("camera", obs.robot)
         if obs.target is not None:

@@ -1,0 +1,195 @@
+"""From command-line options to a running :class:`~khepera_hil.rig.Rig`.
+
+Every command that moves a robot takes either ``--port PORT --camera SRC`` (a real Khepera, or
+an emulator in another process with its camera stream) or ``--emulator [WORLD]`` (the built-in
+emulator on a pty with the synthetic camera and the tracker in the loop, in simulated time).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+from dataclasses import replace
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from khepera_hil.clock import SimClock, WallClock
+from khepera_hil.recording import Recorder, add_recording_args
+from khepera_hil.rig import Rig
+
+if TYPE_CHECKING:
+    from sim.camera import CameraConfig
+    from sim.world import WorldConfig
+    from vision.markers import MarkerLayout
+
+DEFAULT_WORLD = "default"
+
+
+def add_robot_args(parser: argparse.ArgumentParser, *, recording: bool = True) -> None:
+    """The options that say which robot and camera to use (and how to record the run)."""
+    g = parser.add_argument_group(
+        "robot", "a real robot (--port with --camera) or the built-in emulator (--emulator)"
+    )
+    g.add_argument("--port", help="serial port or pyserial URL of a Khepera, e.g. /dev/ttyUSB0")
+    g.add_argument("--baud", type=int, default=9600, help="baud rate (default 9600, mode 1)")
+    g.add_argument("--camera", help="camera: device index, video file, stream URL or image folder")
+    g.add_argument("--intrinsics", type=Path, help="camera intrinsics file (calibrate intrinsics)")
+    g.add_argument("--layout", type=Path, help="marker layout JSON (default: the design's)")
+    g.add_argument("--arena", help="arena size WIDTHxHEIGHT in mm (default 1000x750)")
+    g.add_argument(
+        "--emulator",
+        nargs="?",
+        const=DEFAULT_WORLD,
+        metavar="WORLD",
+        help="use the built-in emulator, optionally with a world TOML file",
+    )
+    g.add_argument("--seed", type=int, default=0, help="emulator seed (default 0)")
+    g.add_argument(
+        "--camera-size",
+        default="1280x720",
+        metavar="WxH",
+        help="emulator camera resolution in pixels (default 1280x720)",
+    )
+    if recording:
+        add_recording_args(parser)
+
+
+def check_robot_args(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """Refuse contradictory or missing robot options with a usage message."""
+    if args.emulator and args.port:
+        parser.error("give either --port (a real robot) or --emulator, not both")
+    if not args.emulator and not args.port:
+        parser.error("say which robot: --port PORT --camera SRC, or --emulator [WORLD]")
+    if args.port and not args.camera:
+        parser.error("--port needs --camera SRC (the overhead camera)")
+    try:
+        _camera_size(args.camera_size)
+        if args.arena:
+            _layout(args)
+    except ValueError as e:
+        parser.error(str(e))
+
+
+def open_robot(args: argparse.Namespace, run_name: str) -> Rig:
+    """The robot the options name, connected, with a recorder from the recording options."""
+    recorder = Recorder.from_args(args, run_name)
+    try:
+        if args.emulator:
+            return _emulated_from_args(args, recorder)
+        return _hardware_from_args(args, recorder)
+    except BaseException:
+        recorder.close()
+        raise
+
+
+def emulated_rig(
+    world_config: WorldConfig | None = None,
+    *,
+    seed: int = 0,
+    recorder: Recorder | None = None,
+    camera_config: CameraConfig | None = None,
+    transport: str = "inprocess",
+    layout: MarkerLayout | None = None,
+) -> Rig:
+    """The built-in emulator as a Rig: SimClock, serial driver, synthetic camera and tracker."""
+    from drivers.khepera import Khepera
+    from sim.camera import CameraConfig, SyntheticCamera
+    from sim.emulator import Emulator
+    from sim.world import World, load_world
+    from vision.calibration import Intrinsics
+    from vision.markers import MarkerLayout
+    from vision.tracker import Tracker
+
+    config = replace(world_config or load_world(), seed=seed)
+    layout = replace(
+        layout or MarkerLayout(), arena_w_mm=config.arena_w_mm, arena_h_mm=config.arena_h_mm
+    )
+    clock = SimClock()
+    world = World(config, clock)
+    emulator = Emulator(world, transport=transport)
+    with _closing_on_error(emulator.close):
+        driver = Khepera(emulator.port, clock=clock, stop_on_exit=False, quiet_s=0.01)
+        with _closing_on_error(driver.close):
+            driver.connect()
+            camera = SyntheticCamera(
+                world, replace(camera_config or CameraConfig(), seed=seed), layout
+            )
+            w, h = camera.image_size
+            tracker = Tracker(layout, Intrinsics(camera.camera_matrix, camera.dist_coeffs, w, h))
+            recorder = recorder or Recorder.disabled()
+            recorder.log_arena(
+                config.arena_w_mm,
+                config.arena_h_mm,
+                world.obstacle_outlines(),
+                world.lamp_positions(),
+            )
+            return Rig(
+                driver,
+                camera,
+                tracker,
+                clock,
+                recorder=recorder,
+                world=world,
+                on_close=(emulator.close,),
+            )
+
+
+def _emulated_from_args(args: argparse.Namespace, recorder: Recorder) -> Rig:
+    from sim.camera import CameraConfig
+    from sim.world import load_world
+
+    world = load_world(None if args.emulator == DEFAULT_WORLD else args.emulator)
+    w, h = _camera_size(args.camera_size)
+    return emulated_rig(
+        world,
+        seed=args.seed,
+        recorder=recorder,
+        camera_config=CameraConfig(width_px=w, height_px=h),
+        transport="pty",
+        layout=_layout(args),
+    )
+
+
+def _hardware_from_args(args: argparse.Namespace, recorder: Recorder) -> Rig:
+    from drivers.khepera import Khepera
+    from vision.calibration import Intrinsics
+    from vision.sources import open_source
+    from vision.tracker import Tracker
+
+    clock = WallClock()
+    intrinsics = Intrinsics.load(args.intrinsics) if args.intrinsics else None
+    driver = Khepera(args.port, baudrate=args.baud, clock=clock)
+    with _closing_on_error(driver.close):
+        driver.connect()
+        camera = open_source(args.camera, clock=clock)
+        with _closing_on_error(camera.close):
+            layout = _layout(args)
+            recorder.log_arena(layout.arena_w_mm, layout.arena_h_mm, [], [])
+            return Rig(driver, camera, Tracker(layout, intrinsics), clock, recorder=recorder)
+
+
+def _layout(args: argparse.Namespace) -> MarkerLayout:
+    from vision.markers import MarkerLayout
+
+    layout = MarkerLayout.load(args.layout) if args.layout else MarkerLayout()
+    return layout.with_arena(args.arena) if args.arena else layout
+
+
+def _camera_size(spec: str) -> tuple[int, int]:
+    w, _, h = spec.lower().partition("x")
+    if not (w.isdigit() and h.isdigit()) or int(w) < 16 or int(h) < 16:
+        raise ValueError(
+            f"--camera-size must be WIDTHxHEIGHT in pixels, like 1280x720; got {spec!r}"
+        )
+    return int(w), int(h)
+
+
+@contextlib.contextmanager
+def _closing_on_error(close):
+    """Run ``close`` if the block raises (so a half-built rig leaves nothing open)."""
+    try:
+        yield
+    except BaseException:
+        with contextlib.suppress(Exception):
+            close()
+        raise

@@ -1,0 +1,48 @@
+"""Robot options on the command line: which robot, and clear refusals."""
+
+from __future__ import annotations
+
+import argparse
+
+import pytest
+
+from khepera_hil.connect import add_robot_args, check_robot_args, open_robot
+
+
+def _parse(*argv: str) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(prog="t")
+    add_robot_args(parser)
+    args = parser.parse_args(argv)
+    check_robot_args(parser, args)
+    return args
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        ((), "say which robot"),
+        (("--port", "/dev/null", "--emulator"), "not both"),
+        (("--port", "/dev/ttyUSB0"), "--port needs --camera"),
+        (("--emulator", "--camera-size", "big"), "WIDTHxHEIGHT"),
+        (("--emulator", "--arena", "1000by750"), "WIDTHxHEIGHT"),
+    ],
+)
+def test_bad_robot_options_are_refused(argv, message, capsys):
+    with pytest.raises(SystemExit) as e:
+        _parse(*argv)
+    assert e.value.code == 2
+    assert message in capsys.readouterr().err
+
+
+def test_emulator_option_opens_a_recorded_pty_robot(tmp_path):
+    args = _parse("--emulator", "--camera-size", "320x240", "--rrd", str(tmp_path / "r.rrd"))
+    with open_robot(args, "test") as robot:
+        assert robot.driver.port_name.startswith("/dev/")
+        assert len(robot.read_proximity()) == 8
+    assert (tmp_path / "r.rrd").stat().st_size > 0
+
+
+def test_missing_port_is_a_clear_error():
+    args = _parse("--port", "/dev/does-not-exist", "--camera", "0", "--no-record")
+    with pytest.raises(Exception, match="does-not-exist"):
+        open_robot(args, "test")
