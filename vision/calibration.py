@@ -101,7 +101,7 @@ class Intrinsics:
             raise CalibrationError(f"intrinsics file {path} does not exist")
         try:
             fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
-        except cv2.error as e:
+        except (cv2.error, SystemError) as e:  # a parse error surfaces as either
             raise CalibrationError(
                 f"intrinsics file {path} is not valid FileStorage: {_cv_msg(e)}"
             ) from None
@@ -140,8 +140,9 @@ def _check_suffix(path: Path) -> None:
         raise CalibrationError(f"intrinsics file {path} must end in one of {FILE_SUFFIXES}")
 
 
-def _cv_msg(e: cv2.error) -> str:
-    lines = [ln for ln in str(e).splitlines() if ln.strip()]
+def _cv_msg(e: Exception) -> str:
+    cause = e.__cause__ or e.__context__ or e
+    lines = [ln for ln in str(cause).splitlines() if ln.strip()]
     return lines[-1].strip() if lines else "OpenCV error"
 
 

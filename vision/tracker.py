@@ -177,11 +177,13 @@ class Tracker:
     # ------------------------------------------------------------ detection
 
     def _detect(self, grey: np.ndarray) -> Detections:
+        """Search the regions around last frame's markers; the whole frame if one is missing."""
         rois = self._rois(grey.shape) if self._tracking() else None
         if rois is not None:
             found = self._detect_in(grey, rois)
-            n_corners = sum(i in self.layout.corner_ids for i in found.ids)
-            if self.layout.robot_id in found.ids and n_corners >= 3:
+            floor_ids = {self.layout.target_id, *self.layout.corner_ids}
+            expected = {self.layout.robot_id, *(floor_ids & set(self.detections.ids))}
+            if expected <= set(found.ids):
                 self._since_full += 1
                 return found
         self._since_full = 0
@@ -235,7 +237,7 @@ class Tracker:
             rois.append(_box(self._target_px.mean(axis=0), 1.2 * t_side, w, h))
         mapping = self.mapping
         if mapping is not None:
-            s = self.layout.corner_side_mm
+            s = 1.4 * self.layout.corner_side_mm
             for p in self.layout.corner_positions().values():
                 square = np.array([[p.x_mm - s, p.y_mm - s], [p.x_mm + s, p.y_mm + s]])
                 px = mapping.floor_to_image(square)
