@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import logging
 import signal
 import sys
 import threading
@@ -13,7 +12,6 @@ DESCRIPTION = (
     "line of stdout). Point the driver or `khepera-hil probe --port PATH` at it. Serves until "
     "Ctrl-C or SIGTERM. Use -v to log the serial traffic."
 )
-log = logging.getLogger("khepera_hil.emulate")
 
 
 def register(subparsers) -> None:
@@ -60,7 +58,7 @@ def register(subparsers) -> None:
         type=int,
         default=None,
         metavar="PORT",
-        help="also serve the synthetic overhead camera as MJPEG on http://127.0.0.1:PORT/",
+        help="also serve the synthetic overhead camera as MJPEG on http://127.0.0.1:PORT/ (0: any)",
     )
     p.add_argument(
         "-v",
@@ -89,7 +87,11 @@ def run(args: argparse.Namespace) -> int:
         faults = FaultConfig.parse(args.fault)
     except FaultSpecError as e:
         parser.error(f"--fault: {e}")
-    world = World(load_world(args.world), WallClock(scale=args.time_scale))
+    try:
+        config = load_world(args.world)
+    except (ValueError, OSError) as e:
+        parser.error(f"--world: {e}")
+    world = World(config, WallClock(scale=args.time_scale))
     stop = _stop_on_signals()
     with Emulator(
         world, baud=args.baud, firmware_delay_s=args.firmware_delay, faults=faults
@@ -97,7 +99,7 @@ def run(args: argparse.Namespace) -> int:
         camera = _serve_camera(world, args.camera_port) if args.camera_port is not None else None
         try:
             print(emu.port, flush=True)
-            _describe(args, emu.port)
+            _describe(args, emu.port, camera.url if camera is not None else None)
             while not stop.wait(0.2):
                 pass
         finally:
@@ -127,23 +129,21 @@ def _stop_on_signals() -> _StopEvent:
 
 
 def _serve_camera(world, port: int):
-    """The synthetic camera over MJPEG on 127.0.0.1:PORT (camera helper's sim.mjpeg)."""
+    """The synthetic camera as MJPEG on 127.0.0.1:PORT (0: any free port)."""
+    from sim.camera import SyntheticCamera
     from sim.mjpeg import MjpegServer
 
-    from sim.camera import SyntheticCamera
-
-    server = MjpegServer(SyntheticCamera(world), port)
-    if hasattr(server, "start"):
-        server.start()
-    log.warning("camera: MJPEG on http://127.0.0.1:%d/", port)
-    return server
+    return MjpegServer(SyntheticCamera(world), port)
 
 
-def _describe(args: argparse.Namespace, port: str) -> None:
+def _describe(args: argparse.Namespace, port: str, camera_url: str | None) -> None:
     pacing = f"{args.baud} baud" if args.baud else "no pacing"
+    faults = f", faults {args.fault}" if args.fault else ""
     print(
-        f"khepera-hil emulate: serving on {port} ({pacing}, time x{args.time_scale:g}"
-        f"{', faults ' + args.fault if args.fault else ''}); Ctrl-C to stop",
+        f"khepera-hil emulate: serving on {port} ({pacing}, time x{args.time_scale:g}{faults}); "
+        "Ctrl-C to stop",
         file=sys.stderr,
         flush=True,
     )
+    if camera_url:
+        print(f"khepera-hil emulate: camera at {camera_url}", file=sys.stderr, flush=True)

@@ -141,7 +141,12 @@ def test_emulate_with_faults_reports_them():
 
 @pytest.mark.parametrize(
     ("args", "word"),
-    [(["--fault", "lose=1"], "lose"), (["--baud", "0"], "baud"), (["--time-scale", "-1"], "scale")],
+    [
+        (["--fault", "lose=1"], "lose"),
+        (["--baud", "0"], "baud"),
+        (["--time-scale", "-1"], "scale"),
+        (["--world", "/nonexistent/world.toml"], "world"),
+    ],
 )
 def test_emulate_rejects_bad_arguments(args, word):
     done = subprocess.run(
@@ -215,3 +220,25 @@ def test_the_driver_never_returns_another_commands_data_through_faults():
                 ok += 1
             assert ok >= 50
         assert sum(emu.faults.counts.values()) >= 10
+
+
+def test_emulate_serves_the_camera_as_mjpeg():
+    import urllib.request
+
+    proc, path = start_cli("emulate", "--camera-port", "0")
+    try:
+        line = ""
+        deadline = time.monotonic() + 20
+        while "camera at" not in line and time.monotonic() < deadline:
+            line = proc.stderr.readline()
+        url = line.rsplit(" ", 1)[-1].strip()
+        assert url.startswith("http://127.0.0.1:")
+        frame_url = url.rsplit("/", 1)[0] + "/frame.jpg"
+        with urllib.request.urlopen(frame_url, timeout=20) as reply:
+            jpeg = reply.read()
+        assert jpeg[:2] == b"\xff\xd8" and len(jpeg) > 10_000
+        with serial.Serial(path, timeout=2) as port:
+            assert ask(port, b"B\n") == b"b,5.02,5.01\r\n"
+    finally:
+        code, _ = stop_cli(proc, signal.SIGTERM)
+    assert code == 0
