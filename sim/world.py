@@ -377,6 +377,7 @@ class World:
         self._pose = Pose(config.start.x_mm, config.start.y_mm, wrap_angle(config.start.theta_rad))
         self._collisions = 0
         self._in_contact = False
+        self._through = 1.0  # share of the commanded forward motion the last contact step allowed
         self._cache: dict[str, tuple[int, tuple[int, ...]]] = {}
 
     # ---- ground truth ------------------------------------------------------------------------
@@ -388,11 +389,12 @@ class World:
             return self._pose
 
     def velocity(self) -> tuple[float, float]:
-        """(v_mm_s, omega_rad_s) the wheels drive now, for motion blur (slip not subtracted)."""
+        """(v_mm_s, omega_rad_s) now, for motion blur; at a wall, the forward part that moves."""
         with self._lock:
             self._sync()
             vl, vr = self._ground_speeds()
-            return (vl + vr) / 2, (vr - vl) / self.config.robot.axle_mm
+            through = self._through if self._in_contact else 1.0
+            return through * (vl + vr) / 2, (vr - vl) / self.config.robot.axle_mm
 
     def set_pose(self, pose: Pose) -> None:
         """Teleport the robot (experiments, tests); ValueError if it would overlap anything."""
@@ -597,6 +599,9 @@ class World:
         if self._scene.clearance_mm(x, y) - radius < -1e-6:
             x, y, pushed = before.x_mm, before.y_mm, True  # wedged: the wheels only slip
         self._pose = Pose(x, y, p.theta_rad)
+        wanted = (p.x_mm - before.x_mm, p.y_mm - before.y_mm)
+        got = (x - before.x_mm) * wanted[0] + (y - before.y_mm) * wanted[1]
+        self._through = got / max(wanted[0] ** 2 + wanted[1] ** 2, 1e-18)
         if pushed:
             self._collisions += not self._in_contact
             self._in_contact = True

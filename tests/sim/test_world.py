@@ -222,6 +222,7 @@ def test_a_wall_blocks_the_body_but_the_wheels_keep_counting():
     assert world.pose().x_mm == pytest.approx(1000 - R, abs=1e-6)
     assert world.counters() == (30000, 30000)
     assert world.collisions == 1 and world.in_contact
+    assert world.velocity() == pytest.approx((0.0, 0.0), abs=1e-9)  # pushing, not moving
     world.set_speed(-60, -60)
     clock.sleep(0.5)
     assert not world.in_contact
@@ -238,6 +239,8 @@ def test_the_body_slides_along_a_wall_it_meets_at_an_angle():
     p = world.pose()
     assert p.x_mm == pytest.approx(1000 - R, abs=1e-6)
     assert p.y_mm > 300 + 400 * 2.0 * 0.5 * 0.9
+    # sliding at 200 mm/s along the wall, 60° off the heading: 100 mm/s of it forward
+    assert world.velocity()[0] == pytest.approx(400 * math.sin(math.radians(30)) ** 2, rel=0.02)
 
 
 def test_teleporting_into_an_obstacle_is_refused():

@@ -58,6 +58,7 @@ def test_blocked_lines():
     starts = np.array([[10.0, 50.0], [10.0, 80.0], [10.0, 50.0]])
     ends = np.array([[90.0, 50.0], [90.0, 80.0], [35.0, 50.0]])
     assert scene.blocked(starts, ends).tolist() == [True, False, False]
+    assert scene.blocked(starts[0], ends[0])  # one line as 1-D points
 
 
 def test_shapes_refuse_nonsense():
