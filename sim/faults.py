@@ -8,7 +8,8 @@ Each reply is hit, independently and with its own probability, by:
 - ``corrupt``: one byte of the reply (not its CR LF) becomes another byte (not CR or LF) — as on
   a real link this can be undetectable, e.g. a digit turned into another digit;
 - ``garbage``: 1..``garbage_max`` random bytes (any value, CR and LF included) come first;
-- ``merge``: the reply is held back and comes in one piece with the next reply;
+- ``merge``: the reply is held back and comes in one piece with the next reply (runs longer
+  than ``MAX_HELD`` bytes go out);
 - ``late``: the reply comes ``late_s`` seconds late;
 - ``split``: the reply comes in two pieces ``split_gap_s`` apart.
 
@@ -25,6 +26,8 @@ from dataclasses import dataclass
 
 FAULT_KINDS = ("reset", "drop", "corrupt", "garbage", "merge", "late", "split")
 _TERMINATORS = (0x0A, 0x0D)
+MAX_HELD = 512
+"""A merged run of replies longer than this goes out rather than waiting for more."""
 
 
 class FaultSpecError(ValueError):
@@ -119,7 +122,7 @@ class FaultInjector:
             if self._hit("garbage"):
                 reply = self._garbage() + reply
             reply, self._held = self._held + reply, b""
-            if self._hit("merge"):
+            if len(reply) <= MAX_HELD and self._hit("merge"):
                 self._held = reply
                 return []
             delay = self.config.late_s if self._hit("late") else 0.0

@@ -11,6 +11,7 @@ from __future__ import annotations
 import errno
 import heapq
 import itertools
+import logging
 import os
 import select
 import threading
@@ -22,6 +23,7 @@ from sim.link import DeviceLink
 BITS_PER_CHAR = 11
 _POLL_S = 0.05
 _LINE_END = (0x0A, 0x0D)
+log = logging.getLogger(__name__)
 
 
 def char_time_s(baud: int | None) -> float:
@@ -76,8 +78,12 @@ class PtyTransport:
     def _receive_loop(self) -> None:
         while not self._stop.is_set():
             data = self._read_master()
-            if data:
+            if not data:
+                continue
+            try:
                 self._accept(data, time.monotonic())
+            except Exception:  # a bug must not silently kill the robot: say so, keep serving
+                log.exception("emulator failed on %r; still serving %s", data, self.path)
 
     def _read_master(self) -> bytes:
         try:

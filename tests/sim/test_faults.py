@@ -6,11 +6,15 @@ import time
 
 import pytest
 import serial
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from drivers.protocol import BANNER_LINES
 from khepera_hil.clock import SimClock
+from sim.device import KheperaDevice
 from sim.emulator import Emulator
-from sim.faults import FAULT_KINDS, Chunk, FaultConfig, FaultInjector, FaultSpecError
+from sim.faults import FAULT_KINDS, MAX_HELD, Chunk, FaultConfig, FaultInjector, FaultSpecError
+from sim.link import DeviceLink
 from sim.world import World, load_world
 
 REPLY = b"n,1,2,3,4,5,6,7,8\r\n"
@@ -96,6 +100,21 @@ def test_seeded_and_rates_match_probabilities():
     # split is only drawn for the replies that were not dropped
     kept = 2000 - a.counts["drop"]
     assert 0.26 * kept <= a.counts["split"] <= 0.34 * kept
+
+
+@settings(max_examples=100, deadline=None)
+@given(
+    st.lists(st.binary(max_size=80), max_size=15),
+    st.fixed_dictionaries({k: st.floats(0, 1) for k in FAULT_KINDS}),
+    st.integers(0, 2**16),
+)
+def test_random_bytes_with_random_faults_never_crash(chunks, probabilities, seed):
+    device = KheperaDevice(World(load_world(), SimClock()))
+    link = DeviceLink(device, FaultConfig(**probabilities, seed=seed))
+    for chunk in [*chunks, b"B\n" * 40]:
+        for out in link.receive(chunk):
+            assert out.data and out.delay_s >= 0
+        assert len(link.faults._held) <= MAX_HELD
 
 
 # --- every fault kind over a real pty ---
