@@ -9,6 +9,7 @@ the inverse map, and sensor noise last. The tracker therefore sees what a real c
 
 from __future__ import annotations
 
+import functools
 import math
 import threading
 from collections.abc import Sequence
@@ -65,7 +66,7 @@ class CameraConfig:
     fit_margin: float = 0.05  # fraction of each image side left free when fitting the focal
     k1: float = -0.1
     k2: float = 0.0
-    noise_sigma: float = 3.0  # grey levels, per channel
+    noise_sigma: float = 3.0  # grey levels of luminance noise
     motion_blur: bool = True
     blur_px: float | None = None  # fixed blur length along the heading (tests); None: velocity
     exposure_s: float = 0.01
@@ -437,21 +438,18 @@ class SyntheticCamera(FrameSource):
         canvas[y0:y1, x0:x1] = np.clip(out + 0.5, 0, 255).astype(np.uint8)
 
     def _draw_lamp(self, canvas: np.ndarray, lamp: Point) -> None:
-        """A lamp: a bright glow on the floor around a near-white bulb."""
+        """A lamp: a bright glow on the floor (placed to the pixel) around a near-white bulb."""
         centre = self._to_canvas(np.array([[lamp.x_mm, lamp.y_mm]]), 0.0)[0]
         edge = self._to_canvas(np.array([[lamp.x_mm + LAMP_GLOW_SIGMA_MM, lamp.y_mm]]), 0.0)[0]
-        sigma_px = float(np.hypot(*(edge - centre)))
-        roi = self._roi(centre[None, :], 3 * sigma_px)
-        if roi is None:
-            return
-        x0, y0, x1, y1 = roi
-        xs, ys = np.arange(x0, x1, dtype=np.float32), np.arange(y0, y1, dtype=np.float32)
-        d2 = (xs[None, :] - centre[0]) ** 2 + (ys[:, None] - centre[1]) ** 2
-        glow = LAMP_GLOW_LEVELS * np.exp(-d2 / (2 * sigma_px**2))
-        region = canvas[y0:y1, x0:x1].astype(np.float32) + glow[..., None]
-        canvas[y0:y1, x0:x1] = np.clip(region, 0, 255).astype(np.uint8)
-        bulb = self._to_canvas(_circle(lamp, LAMP_RADIUS_MM), 0.0)
-        _fill(canvas, bulb, LAMP_BGR)
+        glow = _glow(round(float(np.hypot(*(edge - centre))) * 2) / 2)
+        r = glow.shape[0] // 2
+        cx, cy = round(centre[0]), round(centre[1])
+        w, h = self._model.canvas_size
+        x0, y0, x1, y1 = max(cx - r, 0), max(cy - r, 0), min(cx + r + 1, w), min(cy + r + 1, h)
+        if x1 > x0 and y1 > y0:
+            part = glow[y0 - cy + r : y1 - cy + r, x0 - cx + r : x1 - cx + r]
+            canvas[y0:y1, x0:x1] = cv2.add(canvas[y0:y1, x0:x1], part)
+        _fill(canvas, self._to_canvas(_circle(lamp, LAMP_RADIUS_MM), 0.0), LAMP_BGR)
 
     def _draw_obstacle(self, canvas: np.ndarray, outline: np.ndarray) -> None:
         """An obstacle: its floor outline extruded to obstacle_height_mm, sides then top."""
@@ -493,15 +491,16 @@ class SyntheticCamera(FrameSource):
         return line_kernel(length, direction / norm) if length >= 0.05 else None
 
     def _add_noise(self, image: np.ndarray, n: int) -> np.ndarray:
-        """Gaussian sensor noise, seeded by (config seed, frame number): reproducible."""
+        """Gaussian luminance noise (the same in B, G and R, so a grey image sees exactly
+        noise_sigma), seeded by (config seed, frame number): reproducible."""
         sigma = self.config.noise_sigma
         if sigma <= 0:
             return image
         seed = int(np.random.SeedSequence([self.config.seed, n]).generate_state(1)[0] & 0x7FFFFFFF)
         cv2.setRNGSeed(seed)
-        noise = np.empty(image.shape, np.int16)
-        cv2.randn(noise.reshape(image.shape[0], -1), 0.0, float(sigma))  # one channel: all get it
-        return cv2.add(image, noise, dtype=cv2.CV_8U)
+        noise = np.empty(image.shape[:2], np.int16)
+        cv2.randn(noise, 0.0, float(sigma))
+        return cv2.add(image, cv2.merge([noise, noise, noise]), dtype=cv2.CV_8U)
 
 
 # -- geometry ----------------------------------------------------------------------------------
@@ -662,6 +661,15 @@ def _check_arena(world: World, layout: MarkerLayout) -> None:
             f"marker layout arena {layout.arena_w_mm:g}x{layout.arena_h_mm:g} mm differs from the "
             f"world's {w:g}x{h:g} mm; pass layout.with_arena('{w:g}x{h:g}')"
         )
+
+
+@functools.lru_cache(maxsize=8)
+def _glow(sigma_px: float) -> np.ndarray:
+    """A lamp's glow: a Gaussian of LAMP_GLOW_LEVELS, 3 sigma each way, BGR uint8."""
+    r = max(1, math.ceil(3 * sigma_px))
+    d = np.arange(-r, r + 1, dtype=np.float32)
+    g = LAMP_GLOW_LEVELS * np.exp(-(d[None, :] ** 2 + d[:, None] ** 2) / (2 * sigma_px**2))
+    return cv2.cvtColor(np.round(g).astype(np.uint8), cv2.COLOR_GRAY2BGR)
 
 
 def _layout_ids(layout: MarkerLayout) -> list[int]:

@@ -205,8 +205,10 @@ def test_same_seed_same_frames_other_seed_other_noise():
 def test_sensor_noise_has_the_configured_sigma(clean_cam):
     noisy = SyntheticCamera(None, CameraConfig(noise_sigma=3.0, motion_blur=False))
     robot, target = Pose(500, 300, 0.3), Point(200, 200)
-    diff = noisy.render(robot, target).astype(float) - clean_cam.render(robot, target)
-    assert diff.std() == pytest.approx(3.0, rel=0.05)
+    noisy_grey = cv2.cvtColor(noisy.render(robot, target), cv2.COLOR_BGR2GRAY).astype(float)
+    clean_grey = cv2.cvtColor(clean_cam.render(robot, target), cv2.COLOR_BGR2GRAY)
+    diff = noisy_grey - clean_grey
+    assert diff.std() == pytest.approx(3.0, rel=0.05)  # what a grey-level tracker sees
     assert abs(diff.mean()) < 0.05
 
 
