@@ -53,6 +53,8 @@ RETRY_SAFE_SETTERS = frozenset("ACDFGJP")
 """Setters of an absolute value: sending one twice leaves the robot as sending it once."""
 MAX_REPLY_LINE = 256
 """A longer unterminated run of bytes is garbage, not a reply."""
+LOCK_WAIT_S = 1.0
+"""How long an exit or signal stop waits for a transaction in another thread to finish."""
 POLL_S = 0.01
 """Longest single blocking read; bounds how far a deadline can be overshot."""
 
@@ -803,20 +805,35 @@ class Khepera:
                 raise stop_error
 
     def _close_at_exit(self) -> None:
-        self._close(suppress=True)
+        """At interpreter exit: stop and close, unless a (daemon) thread holds the line."""
+        if self._lock.acquire(timeout=LOCK_WAIT_S):
+            try:
+                self._close(suppress=True)
+            finally:
+                self._lock.release()
+        else:
+            self._write_stop_anyway()
 
     def _emergency_stop(self) -> None:
-        """Stop from a signal handler: one attempt, and raw bytes if the line is busy elsewhere."""
-        stop_line = protocol.encode_command("D", 0, 0, terminator=self.terminator)
-        if not self._lock.acquire(timeout=1.0):
-            if self._port is not None:
-                self._port.write(stop_line)
+        """Stop from a signal handler: two quick attempts, no reconnect backoff, never a hang."""
+        if not self._lock.acquire(timeout=LOCK_WAIT_S):
+            self._write_stop_anyway()
             return
+        reconnect, self.reconnect = self.reconnect, False
         try:
             if self.is_open:
-                self._transact(stop_line, "D", 2)
+                line = protocol.encode_command("D", 0, 0, terminator=self.terminator)
+                self._transact(line, "D", 2)
         finally:
+            self.reconnect = reconnect
             self._lock.release()
+
+    def _write_stop_anyway(self) -> None:
+        """The line is held by a stuck transaction: put ``D,0,0`` on the wire regardless."""
+        port = self._port
+        if port is not None and port.is_open:
+            port.write(protocol.encode_command("D", 0, 0, terminator=self.terminator))
+            log.warning("line busy: sent D,0,0 to %s without waiting for its reply", self.port_name)
 
     # --- bookkeeping ---
 

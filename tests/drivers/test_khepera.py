@@ -419,14 +419,20 @@ def test_threads_each_get_their_own_answers(peer):
 # --- port vanishing -------------------------------------------------------------------------
 
 
-def test_reconnects_when_the_port_comes_back(tmp_path):
-    link = tmp_path / "ttyKhepera"
+def _unplugged(link, **kw) -> Khepera:
+    """A driver connected through a udev-like symlink whose pty has just vanished."""
     first = PtyPeer()
     os.symlink(first.path, link)
-    k = fast(str(link), reconnect_backoff_s=0.05, reconnect_attempts=20)
+    k = fast(str(link), **kw)
     k.connect()
     first.close()
     link.unlink()
+    return k
+
+
+def test_reconnects_when_the_port_comes_back(tmp_path):
+    link = tmp_path / "ttyKhepera"
+    k = _unplugged(link, reconnect_backoff_s=0.05, reconnect_attempts=20)
     second: list[PtyPeer] = []
 
     def come_back() -> None:
@@ -444,13 +450,7 @@ def test_reconnects_when_the_port_comes_back(tmp_path):
 
 
 def test_a_port_that_stays_gone_raises_port_gone(tmp_path):
-    link = tmp_path / "ttyKhepera"
-    first = PtyPeer()
-    os.symlink(first.path, link)
-    k = fast(str(link), reconnect_backoff_s=0.01, reconnect_attempts=3)
-    k.connect()
-    first.close()
-    link.unlink()
+    k = _unplugged(tmp_path / "ttyKhepera", reconnect_backoff_s=0.01, reconnect_attempts=3)
     with pytest.raises(PortGone, match="did not come back after 3 attempts"):
         k.read_speed()
     with pytest.raises(PortError):
@@ -507,3 +507,27 @@ def test_unit_helpers_use_the_pulse_size():
     assert k.mm_to_pulses(k.pulses_to_mm(-5)) == pytest.approx(-5)
     with pytest.raises(ValueError, match="pulse_mm"):
         Khepera("loop://", pulse_mm=0)
+
+
+def test_a_signal_stop_on_a_vanished_port_fails_fast(tmp_path):
+    k = _unplugged(tmp_path / "ttyKhepera", reconnect_backoff_s=0.5, reconnect_attempts=10)
+    t0 = time.monotonic()
+    with pytest.raises(PortGone):
+        k._emergency_stop()  # what SIGINT/SIGTERM run: no reconnect backoff inside a handler
+    assert time.monotonic() - t0 < 0.5
+    assert k.reconnect is True
+    k.close()
+
+
+def test_a_stop_is_sent_even_while_another_thread_holds_the_line(peer, monkeypatch):
+    monkeypatch.setattr("drivers.khepera.LOCK_WAIT_S", 0.05)
+    peer.respond = Script(E=[[(0.5, b"e,0,0\r\n")]])
+    with fast(peer.path, timeout_margin_s=1.0) as k:
+        busy = threading.Thread(target=k.read_speed)  # holds the lock for about 0.5 s
+        busy.start()
+        time.sleep(0.05)
+        k._emergency_stop()
+        sent_while_busy = busy.is_alive()
+        busy.join()
+    assert sent_while_busy
+    assert peer.commands[peer.commands.index("E") + 1] == "D,0,0"
