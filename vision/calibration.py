@@ -99,6 +99,8 @@ class Intrinsics:
         _check_suffix(path)
         if not path.is_file():
             raise CalibrationError(f"intrinsics file {path} does not exist")
+        if path.stat().st_size == 0:
+            raise CalibrationError(f"intrinsics file {path} is empty")
         try:
             fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
         except (cv2.error, SystemError) as e:  # a parse error surfaces as either
@@ -351,8 +353,15 @@ def fit_floor_mapping(
         raise CalibrationError(f"need 3 of the 4 corner markers {layout.corner_ids}, saw {seen}")
     ideal = {i: intrinsics.undistort(c) if intrinsics else c for i, c in found.items()}
     pairs = _match_corners(ideal, known, layout.corner_side_mm)
+    if intrinsics is None and image_size is None:
+        raise CalibrationError("without intrinsics the image size is needed")
     while True:
         h, per_marker = _fit_homography(ideal, pairs, known)
+        camera = intrinsics or assumed_pinhole(h, image_size)
+        floor = {i: np.column_stack([known[i][pairs[i]], np.zeros(4)]) for i in sorted(pairs)}
+        rvec, tvec = _camera_pose(floor, found, camera)
+        if intrinsics is not None:  # a full pose also catches a marker moved as a whole
+            per_marker = _reprojection(floor, found, camera, rvec, tvec)
         worst = max(per_marker, key=per_marker.get)
         if per_marker[worst] <= max_rms_px:
             break
@@ -363,15 +372,22 @@ def fit_floor_mapping(
         del pairs[worst]
     ids = tuple(sorted(pairs))
     rms = float(np.sqrt(np.mean([per_marker[i] ** 2 for i in ids])))
-    camera = intrinsics
-    if camera is None:
-        if image_size is None:
-            raise CalibrationError("without intrinsics the image size is needed")
-        camera = assumed_pinhole(h, image_size)
-    obj = np.concatenate([np.column_stack([known[i][pairs[i]], np.zeros(4)]) for i in ids])
-    img = np.concatenate([found[i] for i in ids])
-    rvec, tvec = _camera_pose(obj, img, camera)
     return FloorMapping(h, camera, rvec, tvec, rms, ids, approximate=intrinsics is None)
+
+
+def _reprojection(
+    floor: dict[int, np.ndarray],
+    found: dict[int, np.ndarray],
+    camera: Intrinsics,
+    rvec: np.ndarray,
+    tvec: np.ndarray,
+) -> dict[int, float]:
+    """Each marker's RMS reprojection error in pixels under the camera pose."""
+    out = {}
+    for i, obj in floor.items():
+        img, _ = cv2.projectPoints(obj, rvec, tvec, camera.camera_matrix, camera.dist_coeffs)
+        out[i] = float(np.sqrt(np.mean(np.sum((img.reshape(4, 2) - found[i]) ** 2, axis=1))))
+    return out
 
 
 def assumed_pinhole(homography: np.ndarray, image_size: tuple[int, int]) -> Intrinsics:
@@ -385,7 +401,8 @@ def assumed_pinhole(homography: np.ndarray, image_size: tuple[int, int]) -> Intr
     # orthogonal, equally long floor axes: coef / f**2 + const = 0, least squares in 1 / f**2
     coef = np.array([a[:2] @ b[:2], a[:2] @ a[:2] - b[:2] @ b[:2]])
     const = np.array([a[2] * b[2], a[2] ** 2 - b[2] ** 2])
-    inv_f2 = -(coef @ const) / (coef @ coef)
+    norm = coef @ coef
+    inv_f2 = -(coef @ const) / norm if norm > 1e-300 else 0.0
     default = (w / 2) / np.tan(np.radians(30.0))
     focal = 1.0 / np.sqrt(inv_f2) if inv_f2 > 0 else default
     if not 0.25 * w < focal < 5.0 * w:
@@ -433,8 +450,12 @@ def _fit_homography(
     return h, {i: float(np.sqrt(np.mean(e**2))) for i, e in zip(ids, err, strict=True)}
 
 
-def _camera_pose(obj: np.ndarray, img: np.ndarray, intr: Intrinsics) -> tuple[np.ndarray, ...]:
-    """Camera pose (rvec, tvec) from floor points and their raw pixels, planar PnP + LM."""
+def _camera_pose(
+    floor: dict[int, np.ndarray], found: dict[int, np.ndarray], intr: Intrinsics
+) -> tuple[np.ndarray, np.ndarray]:
+    """Camera pose (rvec, tvec) from markers' floor points and raw pixels, planar PnP + LM."""
+    obj = np.concatenate([floor[i] for i in sorted(floor)])
+    img = np.concatenate([found[i] for i in sorted(floor)])
     k, d = intr.camera_matrix, intr.dist_coeffs
     ok, rvec, tvec = cv2.solvePnP(obj, img, k, d, flags=cv2.SOLVEPNP_IPPE)
     if not ok:
