@@ -3,8 +3,10 @@
 One :class:`Recorder` per run, on an explicit ``rerun.RecordingStream`` (no global state, so
 tests and several runs in one process stay apart). Time series are buffered per entity and sent
 as columns every few steps, camera frames are JPEG-compressed on a worker thread, so recording
-costs the control loop little. Everything sent is flushed to the file sink every
-``flush_every_steps`` steps, so a run killed mid-way is readable up to its last flush.
+costs the control loop little. Buffers are handed to rerun every
+``flush_every_steps`` steps or ``flush_every_s`` seconds (rerun writes them on its own threads),
+and :meth:`Recorder.flush` waits until the file has everything, so a run killed mid-way is
+readable up to about its last second.
 
 Entity layout (stable; ``khepera_hil.inspect_rrd`` reads it back)::
 
@@ -35,7 +37,7 @@ import queue
 import sys
 import threading
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
@@ -75,7 +77,7 @@ class RecorderConfig:
     """How much to record and how often to push it to the sinks."""
 
     flush_every_steps: int = 50
-    flush_every_s: float = 0.5
+    flush_every_s: float = 1.0
     path_every_steps: int = 10
     frame_width_px: int | None = 640
     jpeg_quality: int = 80
@@ -325,7 +327,7 @@ class Recorder:
                 time.monotonic() - self._last_flush_wall >= self.config.flush_every_s
             )
             if due:
-                self.flush()
+                self._push()
             self._step = int(step)
             self._sim_s = float(sim_time_s)
             self._wall_ns = time.time_ns()
@@ -468,11 +470,12 @@ class Recorder:
         self,
         frame: Frame,
         observation: Observation,
-        markers: Iterable[tuple[int, np.ndarray]] | None = None,
+        markers: Any = None,
     ) -> None:
         """A camera frame (JPEG, off-thread), the detected markers' outlines and tracking status.
 
-        ``markers`` are (id, corners (4, 2) in pixels) pairs, as the detector found them.
+        ``markers``: (id, corners (4, 2) px) pairs, or an object with ``ids`` and ``corners``
+        (the tracker's ``Detections``).
         The image is downscaled and encoded on a worker thread: do not modify it afterwards.
         """
         if self._stream is None:
@@ -501,7 +504,9 @@ class Recorder:
                 self._log_markers(markers, scale)
         self._frames.put((stamp, image))
 
-    def _log_markers(self, markers: Iterable[tuple[int, np.ndarray]], scale: float) -> None:
+    def _log_markers(self, markers: Any, scale: float) -> None:
+        if hasattr(markers, "ids") and hasattr(markers, "corners"):
+            markers = zip(markers.ids, markers.corners, strict=True)
         strips, labels = [], []
         for marker_id, corners in markers:
             pts = np.asarray(corners, dtype=np.float64).reshape(-1, 2) * scale
@@ -621,7 +626,7 @@ class Recorder:
             )
 
     def log_event(self, text: str, level: str = "INFO") -> None:
-        """A free-text event; WARN and worse are pushed to the sinks at once."""
+        """A free-text event; WARN and worse are sent at once, ERROR and worse also flushed."""
         if self._stream is None:
             return
         level = level.upper()
@@ -629,8 +634,10 @@ class Recorder:
             raise ValueError(f"log level must be one of {LEVELS}, got {level!r}")
         with self._lock:
             self._row("events", (self._rr.TextLog,), text=text, level=level)
-            if LEVELS.index(level) >= LEVELS.index("WARN"):
+            if LEVELS.index(level) >= LEVELS.index("ERROR"):
                 self.flush()
+            elif level == "WARN":
+                self._push()
 
     def log_summary(self, summary: dict) -> None:
         """What ran and its final numbers, as JSON on the static ``summary`` entity."""
@@ -666,8 +673,11 @@ class Recorder:
             else:
                 col.extend(v if not isinstance(v, tuple) else [v] * many)
 
-    def _send(self, entity: str, buf: _Columns) -> None:
-        indexes = _indexes(buf.steps, buf.sim_s, buf.wall_ns)
+    def _send(self, entity: str, buf: _Columns, index_cache: dict) -> None:
+        key = (*buf.steps, *buf.wall_ns)
+        indexes = index_cache.get(key)
+        if indexes is None:
+            indexes = index_cache[key] = _indexes(buf.steps, buf.sim_s, buf.wall_ns)
         columns: list[Any] = []
         for archetype in buf.archetypes:
             fields = archetype_fields(archetype, buf.values)
@@ -688,16 +698,21 @@ class Recorder:
             )
         self._path_dirty.clear()
 
-    def flush(self) -> None:
-        """Send every buffered row and frame and wait until the sinks have them."""
-        if self._stream is None:
-            return
+    def _push(self) -> None:
+        """Hand every buffered row to rerun (which writes it out on its own threads)."""
         with self._lock:
             buffers, self._buffers = self._buffers, {}
+            index_cache: dict = {}
             for entity, buf in buffers.items():
-                self._send(entity, buf)
+                self._send(entity, buf, index_cache)
             self._last_flush_step = self._step
             self._last_flush_wall = time.monotonic()
+
+    def flush(self) -> None:
+        """Send every buffered row and frame and wait until the file has them."""
+        if self._stream is None:
+            return
+        self._push()
         if self._frames is not None and self._worker is not None and self._worker.is_alive():
             self._frames.join()
         self._raise_worker_error()

@@ -82,9 +82,13 @@ def render(pose: Pose, size=(240, 320)) -> tuple[np.ndarray, list[tuple[int, np.
 
 
 def drive(
-    recorder: Recorder, n_steps: int = 40, *, pause_after: int | None = None, hang: bool = True
+    recorder: Recorder, n_steps: int = 40, *, pause_after: int | None = None, mode: str = "hang"
 ) -> LoggedRun:
-    """Run ``n_steps`` steps into ``recorder``; at ``pause_after`` flush, say so (and hang)."""
+    """Run ``n_steps`` steps into ``recorder``; at step ``pause_after`` say so on stdout.
+
+    ``mode``: "hang" flushes and hangs there, "run" flushes and goes on, "nosync" goes on
+    (slowly) without an explicit flush, relying on the recorder's periodic push.
+    """
     run = LoggedRun()
     rng = np.random.default_rng(0)
     pose = Pose(200.0, 150.0, 0.3)
@@ -132,10 +136,13 @@ def drive(
         run.winners.append(winner)
         pose = _move(pose, cmd)
         if pause_after is not None and step == pause_after:
-            recorder.flush()
-            print(f"flushed {step}", flush=True)
-            if hang:
+            if mode != "nosync":
+                recorder.flush()
+            print(f"at step {step}", flush=True)
+            if mode == "hang":
                 time.sleep(600)
+        if pause_after is not None and step > pause_after and mode == "nosync":
+            time.sleep(0.01)
     run.summary = {"final_distance_mm": run.truth[-1].point.distance_to(TARGET), "steps": n_steps}
     recorder.log_summary(run.summary)
     return run
@@ -184,4 +191,4 @@ def record(path: Path, n_steps: int = 40, **config) -> LoggedRun:
 if __name__ == "__main__":  # the crash test's child: record, flush after step N, hang
     out, n, pause, hang = Path(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]), sys.argv[4]
     rec = Recorder.open("crash", path=out, config=RecorderConfig(flush_every_steps=5))
-    drive(rec, n, pause_after=pause, hang=hang == "hang")
+    drive(rec, n, pause_after=pause, mode=hang)

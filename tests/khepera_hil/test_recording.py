@@ -7,6 +7,7 @@ import os
 import signal
 import subprocess
 import sys
+import time
 import warnings
 from pathlib import Path
 
@@ -244,9 +245,10 @@ def _child(path: Path, n: int, pause: int, mode: str) -> subprocess.Popen:
     )
 
 
-def _kill_after_flush(proc: subprocess.Popen, pause: int) -> None:
+def _kill_after_flush(proc: subprocess.Popen, pause: int, wait_s: float = 0.0) -> None:
     try:
-        assert proc.stdout.readline().strip() == f"flushed {pause}"
+        assert proc.stdout.readline().strip() == f"at step {pause}"
+        time.sleep(wait_s)
     finally:
         proc.send_signal(signal.SIGKILL)
         proc.wait(timeout=30)
@@ -274,3 +276,11 @@ def test_a_run_killed_while_logging_is_readable_up_to_its_last_flush(tmp_path):
     steps, _ = data.poses("truth")
     assert list(steps[:31]) == list(range(31))
     assert np.all(np.diff(steps) == 1)
+
+
+def test_a_killed_run_has_its_steps_up_to_a_second_before_the_kill_without_flushing(tmp_path):
+    path = tmp_path / "crash3.rrd"
+    proc = _child(path, 100_000, 12, "nosync")
+    _kill_after_flush(proc, 12, wait_s=2.5)
+    steps, _ = read_recording(path, partial=True).poses("truth")
+    assert list(steps[:13]) == list(range(13))
