@@ -413,7 +413,7 @@ def format_summary(s: RunSummary) -> str:
         f"duration    {s.steps} steps ({s.first_step}..{s.last_step}), "
         f"{s.robot_time_s:.2f} s robot time, {s.wall_time_s:.2f} s wall",
         f"path        {mm(s.path_length_mm)} ({s.pose_source or 'no poses'})",
-        f"target      {s.target if s.target else '-'}  final distance {mm(s.final_distance_mm)}",
+        f"target      {_xy(s.target)}  final distance {mm(s.final_distance_mm)}",
         f"serial      {s.commands_sent} commands {s.commands_by_letter or ''}, "
         f"{s.protocol_errors} errors, {s.retries} retries",
         f"camera      {s.camera_frames} frames ({s.camera_bytes / 1e6:.1f} MB), "
@@ -423,6 +423,10 @@ def format_summary(s: RunSummary) -> str:
     if s.summary:
         lines.append("summary     " + json.dumps(s.summary, sort_keys=True))
     return "\n".join(lines)
+
+
+def _xy(p: tuple[float, float] | None) -> str:
+    return "-" if p is None else f"({p[0]:.1f}, {p[1]:.1f}) mm"
 
 
 # -- CSV ----------------------------------------------------------------------------------

@@ -265,7 +265,10 @@ class Recorder:
             return cls.disabled()
         stream = _Streams(file_stream, viewers)
         recorder = cls(stream, file_path, config)
-        recorder._start(run_name, list(argv) if argv is not None else sys.argv)
+        argv = list(argv) if argv is not None else list(sys.argv)
+        if argv:
+            argv[0] = Path(argv[0]).name
+        recorder._start(run_name, argv)
         return recorder
 
     @classmethod
