@@ -14,6 +14,7 @@ from __future__ import annotations
 import logging
 import math
 import re
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -63,10 +64,20 @@ class Steering(Protocol):
 class EkmSteering:
     """The Extended Kohonen Map as the inverse (backward) and forward model of one step."""
 
-    def __init__(self, ekm: Any, *, tol: float | None = None, order: tuple[int, ...] = THETA_FIRST):
+    def __init__(
+        self,
+        ekm: Any,
+        *,
+        tol: float | None = None,
+        order: tuple[int, ...] = THETA_FIRST,
+        learn_eps: float = 0.3,
+        learn_sigma: float = 0.35,
+    ) -> None:
         self.ekm = ekm
         self.tol = tol
         self.order = order
+        self.learn_eps = learn_eps
+        self.learn_sigma = learn_sigma
 
     def choose(self, theta_rad: float, delta_mm: float) -> Decision:
         query = (float(theta_rad), float(delta_mm))
@@ -81,7 +92,8 @@ class EkmSteering:
 
     def learn(self, speeds: WheelSpeeds, theta_rad: float, delta_mm: float) -> None:
         x = np.array([[speeds.left, speeds.right]], dtype=float)
-        self.ekm.partial_fit(x, np.array([[theta_rad, delta_mm]]))
+        y = np.array([[theta_rad, delta_mm]])
+        self.ekm.partial_fit(x, y, eps=self.learn_eps, sigma=self.learn_sigma)
 
 
 @dataclass
@@ -170,9 +182,12 @@ class GotoConfig:
     wall_proximity: int = 1000
     adapt: bool = False
     adapt_error_mm: float = 5.0
-    adapt_trigger: int = 2
+    adapt_error_rad: float = 0.1
+    adapt_trigger: int = 3
     adapt_ok_mm: float = 4.0
+    adapt_ok_rad: float = 0.05
     adapt_settle: int = 3
+    pivot_mm: float = 26.5
 
     def __post_init__(self) -> None:
         parse_mode(self.mode)
@@ -214,6 +229,7 @@ class GotoResult:
     target: Point | None = None
     adapt_switches: int = 0
     learned: int = 0
+    guard_steps: int = 0
     detail: str = ""
     records: list[StepRecord] = field(default_factory=list)
 
@@ -231,19 +247,25 @@ class _Adapter:
         self.bad = self.good = self.switches = self.learned = 0
 
     def on_fix(self, fix: Pose, believed: Pose, last_fix: Pose, steps: int, sent: WheelSpeeds):
+        """Compare a fix with the dead-reckoned belief; learn from it while adapting."""
         c = self.config
-        error_mm = fix.point.distance_to(believed.point) / max(steps, 1)
+        per_step = max(steps, 1)
+        error_mm = fix.point.distance_to(believed.point) / per_step
+        error_rad = abs(wrap_angle(fix.theta_rad - believed.theta_rad)) / per_step
         if not self.active:
-            self.bad = self.bad + 1 if error_mm > c.adapt_error_mm else 0
+            wrong = error_mm > c.adapt_error_mm or error_rad > c.adapt_error_rad
+            self.bad = self.bad + steps if wrong else 0
             if self.bad >= c.adapt_trigger:
                 self.active, self.good, self.switches = True, 0, self.switches + 1
-                return f"adapting: forward model off by {error_mm:.1f} mm per step"
+                return (f"adapting: forward model off by {error_mm:.1f} mm and "
+                        f"{error_rad:.2f} rad per step")  # fmt: skip
             return None
         if steps != 1:
             return None
         self.steering.learn(sent, *displacement(last_fix, fix))
         self.learned += 1
-        self.good = self.good + 1 if error_mm < c.adapt_ok_mm else 0
+        right = error_mm < c.adapt_ok_mm and error_rad < c.adapt_ok_rad
+        self.good = self.good + 1 if right else 0
         if self.good >= c.adapt_settle:
             self.active, self.bad = False, 0
             return f"adapted after {self.learned} online examples"
@@ -255,93 +277,144 @@ def goto(
     steering: Steering,
     target: Point | None = None,
     config: GotoConfig | None = None,
+    on_step: Callable[[StepRecord], None] | None = None,
 ) -> GotoResult:
-    """Drive to ``target`` (None: the target marker the camera sees); the robot ends stopped."""
-    c = config or GotoConfig()
-    recorder = getattr(robot, "recorder", None)
-    mark_step = getattr(robot, "mark_step", None)
-    adapter = _Adapter(c, steering) if c.adapt else None
-    result = GotoResult("out_of_steps", target=target)
-    believed: Pose | None = None
-    last_fix: Pose | None = None
-    since_fix, lost, sent = 0, 0, WheelSpeeds(0, 0)
-    sightings: list[Point] = []
+    """Drive to ``target`` (None: the target marker the camera sees); the robot ends stopped.
+
+    ``on_step`` sees each step's record once its speeds have run (experiments read the
+    world's ground truth there; the controller never does).
+    """
+    loop = _GotoLoop(robot, steering, target, config or GotoConfig(), on_step)
     try:
-        for step in range(c.max_steps + 1):
-            if mark_step is not None:
-                mark_step(step)
-            fix = None
-            if _fix_due(step, c.fix_every, adapter):
-                obs = robot.observe()
-                result.fixes += 1
-                if obs.target is not None and target is None:
-                    sightings.append(obs.target)
-                if obs.ok:
-                    fix, lost = obs.robot, 0
-                    if adapter is not None and last_fix is not None and believed is not None:
-                        message = adapter.on_fix(fix, believed, last_fix, since_fix, sent)
-                        _event(recorder, message)
-                    believed, last_fix, since_fix = fix, fix, 0
-                else:
-                    lost += 1
-                    result.lost += 1
-                    if believed is None or lost > c.max_lost:
-                        result.reason, result.detail = "lost", obs.detail or str(obs.status)
-                        break
-            goal = target or _mean_point(sightings)
-            result.target, result.believed = goal, believed
-            if goal is None:
-                result.reason, result.detail = "no_target", "the camera does not see the target"
-                break
-            phi, rho = believed.bearing_to(goal)
-            if rho < c.arrival_mm:
-                result.reason = "arrived"
-                break
-            if step == c.max_steps:
-                break
-            if c.wall_proximity and _too_close(robot.read_proximity(), c.wall_proximity):
-                result.reason, result.detail = "wall", "proximity sensors report a wall ahead"
-                break
-            theta_query = 2 * phi if c.heading_rule == "2phi" else phi
-            decision = steering.choose(theta_query, rho)
-            sent = robot.set_speeds(decision.left, decision.right)
-            robot.clock.sleep(c.dt_s)
-            predicted = steering.predict(sent)
-            _log_step(recorder, steering, decision, believed, goal)
-            adapting = adapter is not None and adapter.active
-            result.records.append(
-                StepRecord(
-                    step,
-                    robot.clock.now(),
-                    believed,
-                    fix,
-                    decision.query,
-                    decision.winner,
-                    sent,
-                    predicted,
-                    adapting,
-                )
-            )
-            believed = advance(believed, *predicted)
-            since_fix += 1
-            result.steps += 1
-        result.believed = believed
+        loop.run()
     except LinkError as e:
-        result.reason, result.detail = "link_error", str(e)
+        loop.result.reason, loop.result.detail = "link_error", str(e)
     except CameraError as e:
-        result.reason, result.detail = "camera_error", str(e)
+        loop.result.reason, loop.result.detail = "camera_error", str(e)
     finally:
         stop_safely(robot)
-        if adapter is not None:
-            result.adapt_switches, result.learned = adapter.switches, adapter.learned
-        _event(recorder, f"goto stopped: {result.reason} after {result.steps} steps")
-    return result
+        loop.finish()
+    return loop.result
 
 
-def _fix_due(step: int, every: int | None, adapter: _Adapter | None) -> bool:
-    if step == 0 or (adapter is not None and adapter.active):
-        return True
-    return every is not None and step % every == 0
+class _GotoLoop:
+    """The state of one go-to-target run: belief, fixes, losses, adaptation."""
+
+    def __init__(
+        self,
+        robot: Robot,
+        steering: Steering,
+        target: Point | None,
+        config: GotoConfig,
+        on_step: Callable[[StepRecord], None] | None,
+    ) -> None:
+        self.robot, self.steering, self.target, self.c = robot, steering, target, config
+        self.on_step = on_step
+        self.recorder = getattr(robot, "recorder", None)
+        self.mark_step = getattr(robot, "mark_step", None)
+        self.adapter = _Adapter(config, steering) if config.adapt else None
+        self.result = GotoResult("out_of_steps", target=target)
+        self.believed: Pose | None = None
+        self.last_fix: Pose | None = None
+        self.since_fix = self.lost = 0
+        self.sent = WheelSpeeds(0, 0)
+        self.sightings: list[Point] = []
+
+    def run(self) -> None:
+        c, r = self.c, self.result
+        for step in range(c.max_steps + 1):
+            if self.mark_step is not None:
+                self.mark_step(step)
+            fix = self._fix() if self._fix_due(step) else None
+            if self.believed is None or r.reason == "lost":
+                return
+            goal = self.target or _mean_point(self.sightings)
+            r.target, r.believed = goal, self.believed
+            if goal is None:
+                r.reason, r.detail = "no_target", "the camera does not see the target"
+                return
+            phi, rho = self.believed.bearing_to(goal)
+            if rho < c.arrival_mm:
+                r.reason = "arrived"
+                return
+            if step == c.max_steps:
+                return
+            if c.wall_proximity and _too_close(self.robot.read_proximity(), c.wall_proximity):
+                r.reason, r.detail = "wall", "proximity sensors report a wall ahead"
+                return
+            theta, delta = 2 * phi if c.heading_rule == "2phi" else phi, rho
+            if c.pivot_mm and _inside_pivot_circle(phi, rho, c.pivot_mm):
+                theta, delta = 0.0, 3 * c.pivot_mm  # drive clear, then turn onto the target
+                r.guard_steps += 1
+            self._drive(step, theta, delta, fix, goal)
+
+    def finish(self) -> None:
+        r = self.result
+        r.believed = self.believed
+        if self.adapter is not None:
+            r.adapt_switches, r.learned = self.adapter.switches, self.adapter.learned
+        _event(self.recorder, f"goto stopped: {r.reason} after {r.steps} steps")
+
+    def _fix_due(self, step: int) -> bool:
+        if step == 0 or (self.adapter is not None and self.adapter.active):
+            return True
+        every = self.c.fix_every
+        return every is not None and step % every == 0
+
+    def _fix(self) -> Pose | None:
+        """Take a camera fix; before the first pose, look again up to ``max_lost`` times."""
+        r = self.result
+        for attempt in range(self.c.max_lost + 1):
+            obs = self.robot.observe()
+            r.fixes += 1
+            if obs.target is not None and self.target is None:
+                self.sightings.append(obs.target)
+            if obs.ok:
+                self._use_fix(obs.robot)
+                if self.target is None and not self.sightings and attempt < self.c.max_lost:
+                    continue  # the robot but not yet the target marker: look again
+                return obs.robot
+            self.lost += 1
+            r.lost += 1
+            if self.lost > self.c.max_lost:
+                r.reason, r.detail = "lost", obs.detail or str(obs.status)
+                return None
+            if self.believed is not None:
+                return None  # dead-reckon through this one
+        return None
+
+    def _use_fix(self, fix: Pose) -> None:
+        if self.adapter is not None and self.last_fix is not None and self.believed is not None:
+            message = self.adapter.on_fix(fix, self.believed, self.last_fix, self.since_fix,
+                                          self.sent)  # fmt: skip
+            _event(self.recorder, message)
+        self.believed, self.last_fix, self.since_fix, self.lost = fix, fix, 0, 0
+
+    def _drive(self, step: int, theta: float, rho: float, fix: Pose | None, goal: Point) -> None:
+        decision = self.steering.choose(theta, rho)
+        self.sent = self.robot.set_speeds(decision.left, decision.right)
+        self.robot.clock.sleep(self.c.dt_s)
+        predicted = self.steering.predict(self.sent)
+        _log_step(self.recorder, self.steering, decision, self.believed, goal)
+        adapting = self.adapter is not None and self.adapter.active
+        record = StepRecord(step, self.robot.clock.now(), self.believed, fix, decision.query,
+                            decision.winner, self.sent, predicted, adapting)  # fmt: skip
+        self.result.records.append(record)
+        if self.on_step is not None:
+            self.on_step(record)
+        self.believed = advance(self.believed, *predicted)
+        self.since_fix += 1
+        self.result.steps += 1
+
+
+def _inside_pivot_circle(phi_rad: float, rho_mm: float, pivot_mm: float) -> bool:
+    """Whether the target lies inside the circle the robot turns on with one wheel stopped.
+
+    With forward-only speeds the sharpest turn pivots on the inner wheel; a target inside that
+    circle is never faced, so the robot would orbit it for ever.
+    """
+    x, y = rho_mm * math.cos(phi_rad), rho_mm * math.sin(phi_rad)
+    return math.hypot(x, abs(y) - pivot_mm) < pivot_mm
 
 
 def _too_close(proximity: tuple[int, ...], threshold: int) -> bool:

@@ -35,6 +35,7 @@ class KinematicRobot(Robot):
     arena_mm: tuple[float, float] = (1000.0, 750.0)
     target: Point | None = None
     lamp: Point | None = None
+    lamp_power_w: float = 60.0
     lost_steps: frozenset[int] = frozenset()
     fail_after_commands: int | None = None
     seed: int = 0
@@ -91,7 +92,8 @@ class KinematicRobot(Robot):
         out = []
         for a in SENSOR_ANGLES_RAD:
             lobe = max(0.0, math.cos(wrap_angle(phi - a))) ** 3
-            out.append(int(450 - 395 * lobe / (1 + (rho / 94.0) ** 3.7)))
+            x = (self.lamp_power_w * (94.0 / rho) ** 2) ** 1.85 * lobe
+            out.append(int(450 - 395 * x / (1 + x)))
         return tuple(out)
 
     def read_counters(self) -> tuple[int, int]:

@@ -1,0 +1,107 @@
+"""``khepera-hil collect``: learning by doing, random wheel speeds measured by the camera."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Any
+
+from khepera_hil.commands.goto import nonnegative_int, positive_float
+
+
+def register(subparsers: Any) -> None:
+    from khepera_hil.connect import add_robot_args
+
+    p = subparsers.add_parser(
+        "collect",
+        help="collect <wheel speeds, displacement> examples with the camera",
+        description=(
+            "Each example: a uniformly random integer speed pair from --speeds, applied for "
+            "--dt; the camera measures the heading change theta and the distance delta of the "
+            "axle mid-point. Near a wall the robot turns to the centre and drives back (not an "
+            "example). Rows are appended and flushed at once; --resume continues an "
+            "interrupted file. A frame without the robot discards that example."
+        ),
+    )
+    p.add_argument("--n", type=nonnegative_int, default=1000, help="examples in the file (1000)")
+    p.add_argument("--out", required=True, help="CSV dataset to write")
+    p.add_argument("--resume", action="store_true", help="continue an interrupted --out file")
+    p.add_argument(
+        "--speeds",
+        type=speeds_arg,
+        default=(0, 5),
+        metavar="LOW:HIGH",
+        help="integer range of each wheel's speed (0:5)",
+    )
+    p.add_argument("--dt", type=positive_float, default=1.0, help="how long each pair runs, s")
+    p.add_argument(
+        "--margin",
+        type=positive_float,
+        default=100.0,
+        help="distance from the walls that triggers a move back to the centre, mm",
+    )
+    add_robot_args(p)
+    p.set_defaults(func=run, parser=p)
+
+
+def speeds_arg(text: str) -> tuple[int, int]:
+    from khepera_hil.collect import parse_speeds
+
+    try:
+        return parse_speeds(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
+def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from khepera_hil.collect import CollectConfig, collect
+    from khepera_hil.connect import check_robot_args, open_robot
+    from khepera_hil.dataset import DatasetWriter, count_examples
+    from vision.markers import MarkerLayout, parse_arena
+
+    check_robot_args(args.parser, args)
+    out = Path(args.out)
+    if out.exists() and out.stat().st_size > 0 and not args.resume:
+        args.parser.error(f"{out} exists; pass --resume to continue it or choose another --out")
+    if args.resume and count_examples(out) >= args.n:
+        print(f"collect: {out} already holds {count_examples(out)} examples", file=sys.stderr)
+        return 0
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with open_robot(args, "collect") as robot, DatasetWriter(out, resume=args.resume) as writer:
+        if args.arena:
+            arena = parse_arena(args.arena)
+        elif getattr(robot, "world", None) is not None:
+            arena = (robot.world.config.arena_w_mm, robot.world.config.arena_h_mm)
+        else:
+            layout = MarkerLayout()
+            arena = (layout.arena_w_mm, layout.arena_h_mm)
+        config = CollectConfig(
+            n=args.n, speeds=args.speeds, dt_s=args.dt, arena_mm=arena,
+            margin_mm=args.margin, seed=args.seed,
+        )  # fmt: skip
+        start = writer.count
+        stats = collect(robot, writer, config, progress=stderr_progress())
+    print(
+        f"collect: {start + stats.recorded} examples in {out} ({stats.recorded} new, "
+        f"{stats.discarded} discarded without the robot, {stats.recoveries} moves off walls)"
+    )
+    return 0
+
+
+def stderr_progress():
+    """Print 'collected k/n' on stderr about 50 times over a run."""
+
+    def report(done: int, total: int, stats) -> None:
+        if done == total or done % max(total // 50, 1) == 0:
+            print(
+                f"\rcollected {done}/{total} (discarded {stats.discarded})",
+                end="",
+                file=sys.stderr,
+                flush=True,
+            )
+            if done == total:
+                print(file=sys.stderr)
+
+    return report

@@ -1,0 +1,196 @@
+"""``khepera-hil goto``: drive the robot to a target with the EKM (the paper's Figure 5 loop)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from typing import Any
+
+
+def register(subparsers: Any) -> None:
+    from khepera_hil.connect import add_robot_args
+
+    p = subparsers.add_parser(
+        "goto",
+        help="drive the robot to a target with the trained EKM",
+        description=(
+            "Each step the camera (or dead reckoning between fixes) gives the target's bearing "
+            "phi and distance rho; the EKM in backward mode, heading first, picks the wheel "
+            "speeds; they run for --dt. Stops on arrival, at the step budget, when the camera "
+            "loses the robot too long, near a wall (proximity) or on a link error; the motors "
+            "are stopped on every exit."
+        ),
+    )
+    p.add_argument("--model", help="trained map (.npz from `khepera-hil train`)")
+    where = p.add_mutually_exclusive_group(required=True)
+    where.add_argument("--target", type=point_arg, metavar="X,Y", help="target on the floor, mm")
+    where.add_argument(
+        "--target-marker", action="store_true", help="go to the target marker the camera sees"
+    )
+    p.add_argument(
+        "--mode",
+        default="camera",
+        type=mode_arg,
+        help="camera (a fix every step), blind (one fix), every:K (a fix every K)",
+    )
+    p.add_argument(
+        "--heading-rule",
+        choices=("phi", "2phi"),
+        default="phi",
+        help="heading change asked of the map: phi (the paper) or 2phi (the arc "
+        "that ends at the target)",
+    )
+    p.add_argument(
+        "--adapt",
+        action="store_true",
+        help="retrain the map online while the camera disagrees with its predictions",
+    )
+    p.add_argument("--save-model", metavar="PATH", help="with --adapt: save the adapted map")
+    p.add_argument(
+        "--analytic",
+        action="store_true",
+        help="steer with the analytic inverse kinematics instead of the EKM (baseline)",
+    )
+    p.add_argument("--arrival", type=positive_float, default=10.0, help="arrival radius, mm (10)")
+    p.add_argument("--max-steps", type=nonnegative_int, default=150, help="step budget (150)")
+    p.add_argument("--dt", type=positive_float, default=1.0, help="step length, s (1.0)")
+    p.add_argument(
+        "--tol",
+        type=positive_float,
+        default=None,
+        help="heading tolerance of the ordered competition, rad (EKM default)",
+    )
+    p.add_argument(
+        "--max-lost",
+        type=nonnegative_int,
+        default=3,
+        help="fixes in a row without the robot before stopping (3)",
+    )
+    p.add_argument(
+        "--wall-proximity",
+        type=nonnegative_int,
+        default=1000,
+        help="stop when a front proximity reading reaches this (1000; 0 = off)",
+    )
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+    add_robot_args(p)
+    p.set_defaults(func=run, parser=p)
+
+
+def point_arg(text: str):
+    """'X,Y' in millimetres -> Point, or an argparse error."""
+    from khepera_hil.robot import Point
+
+    try:
+        x, y = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"target {text!r} must be X,Y in mm, like 650,400"
+        ) from None
+    return Point(x, y)
+
+
+def mode_arg(text: str) -> str:
+    from khepera_hil.control import parse_mode
+
+    try:
+        parse_mode(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+    return text
+
+
+def positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"{value} must be positive")
+    return value
+
+
+def nonnegative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{value} must be >= 0")
+    return value
+
+
+def steering_from_args(args: argparse.Namespace, dt_s: float):
+    """The EKM loaded from --model, or the analytic baseline with --analytic."""
+    from khepera_hil.control import AnalyticSteering, EkmSteering
+    from khepera_hil.ekm import ExtendedKohonenMap
+
+    if getattr(args, "analytic", False):
+        return AnalyticSteering(dt_s=dt_s)
+    if not args.model:
+        args.parser.error("--model is required (or --analytic for the baseline)")
+    return EkmSteering(ExtendedKohonenMap.load(args.model), tol=getattr(args, "tol", None))
+
+
+def run(args: argparse.Namespace) -> int:
+    from khepera_hil.connect import check_robot_args, open_robot
+    from khepera_hil.control import GotoConfig, goto
+
+    if args.save_model and not args.adapt:
+        args.parser.error("--save-model needs --adapt")
+    check_robot_args(args.parser, args)
+    steering = steering_from_args(args, args.dt)
+    config = GotoConfig(
+        mode=args.mode, dt_s=args.dt, arrival_mm=args.arrival, max_steps=args.max_steps,
+        heading_rule=args.heading_rule, max_lost=args.max_lost,
+        wall_proximity=args.wall_proximity, adapt=args.adapt,
+    )  # fmt: skip
+    with open_robot(args, "goto") as robot:
+        if args.target is not None and getattr(robot, "world", None) is not None:
+            robot.world.target = args.target
+        result = goto(robot, steering, args.target, config)
+        final = robot.observe()
+        summary = summarise(result, final)
+        robot.recorder.log_summary(summary)
+    if args.adapt and args.save_model:
+        steering.ekm.save(args.save_model)
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        print(describe(summary))
+    return 0 if result.arrived else 1
+
+
+def summarise(result, final) -> dict:
+    """The run's outcome as plain data: reason, steps, fixes, believed and camera distances."""
+    target = result.target
+    out = {
+        "reason": result.reason,
+        "detail": result.detail,
+        "steps": result.steps,
+        "fixes": result.fixes,
+        "lost_fixes": result.lost,
+        "adapt_switches": result.adapt_switches,
+        "learned": result.learned,
+        "target_mm": None if target is None else [target.x_mm, target.y_mm],
+        "believed_distance_mm": None,
+        "camera_distance_mm": None,
+    }
+    if target is not None and result.believed is not None:
+        out["believed_distance_mm"] = round(result.believed.point.distance_to(target), 2)
+    if target is not None and final.ok:
+        out["camera_distance_mm"] = round(final.robot.point.distance_to(target), 2)
+    return out
+
+
+def describe(s: dict) -> str:
+    line = f"goto: {s['reason']} after {s['steps']} steps, {s['fixes']} camera fixes"
+    if s["camera_distance_mm"] is not None:
+        line += f"; the camera sees the robot {s['camera_distance_mm']:.1f} mm from the target"
+    elif s["believed_distance_mm"] is not None:
+        line += f"; believed {s['believed_distance_mm']:.1f} mm from the target"
+    if s["adapt_switches"]:
+        line += f"; adapted {s['adapt_switches']}x on {s['learned']} examples"
+    if s["detail"]:
+        line += f" ({s['detail']})"
+    return line
