@@ -561,12 +561,15 @@ class Recorder:
     # -- EKM ------------------------------------------------------------------------------
 
     def log_ekm_decision(self, winner: int, fan_in: Any, fan_out: Any, query: Any) -> None:
-        """Which neuron won a decision, its fan-in and fan-out weights and the query."""
+        """Which neuron won a decision, its fan-in and fan-out weights and the query.
+
+        ``fan_in``/``fan_out`` are the winner's weight vectors or the map's whole weight
+        matrices (one row per neuron), of which the winner's row is logged.
+        """
         if self._stream is None:
             return
         rr = self._rr
-        w_in = np.asarray(fan_in, dtype=np.float64).ravel()
-        w_out = np.asarray(fan_out, dtype=np.float64).ravel()
+        w_in, w_out = _winner_row(fan_in, winner), _winner_row(fan_out, winner)
         q = np.asarray(query, dtype=np.float64).ravel()
         with self._lock:
             self._row("ekm/winner", (rr.Scalars,), scalars=float(winner))
@@ -765,6 +768,11 @@ def _indexes(steps: list[int], sim_s: list[float], wall_ns: list[int]) -> list[A
         rr.TimeColumn("sim_time", duration=np.asarray(sim_s, dtype=np.float64)),
         rr.TimeColumn("wall_time", timestamp=np.asarray(wall_ns, dtype="datetime64[ns]")),
     ]
+
+
+def _winner_row(weights: Any, winner: int) -> np.ndarray:
+    a = np.asarray(weights, dtype=np.float64)
+    return (a[int(winner)] if a.ndim == 2 else a).ravel()
 
 
 def _closed(points: np.ndarray) -> np.ndarray:

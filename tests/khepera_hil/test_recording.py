@@ -284,3 +284,33 @@ def test_a_killed_run_has_its_steps_up_to_a_second_before_the_kill_without_flush
     _kill_after_flush(proc, 12, wait_s=2.5)
     steps, _ = read_recording(path, partial=True).poses("truth")
     assert list(steps[:13]) == list(range(13))
+
+
+def test_ekm_map_lattice_and_decisions_with_the_whole_weight_matrices(tmp_path):
+    from khepera_hil.ekm import ExtendedKohonenMap
+
+    rng = np.random.default_rng(3)
+    x = rng.uniform(-10, 10, (200, 2))
+    ekm = ExtendedKohonenMap(3, 4, 2, 2, seed=1).fit(
+        x, np.column_stack([x[:, 1] - x[:, 0], x.sum(1)])
+    )
+    assert np.ptp(ekm.fan_out) > 1  # a trained map, not its zero start
+    path = tmp_path / "ekm.rrd"
+    with Recorder.open("ekm", path=path) as rec:
+        rec.set_step(0, 0.0)
+        rec.log_ekm_map(ekm)
+        rec.log_ekm_decision(5, ekm.fan_in, ekm.fan_out, [0.1, 20.0])  # whole matrices
+        rec.set_step(1, 0.1)
+        rec.log_ekm_decision(7, ekm.fan_in[7], ekm.fan_out[7], [0.2, 10.0])  # winner's rows
+    data = read_recording(path)
+    strips = data.series["ekm/map/output"].column("LineStrips2D:strips")[0]
+    assert len(strips) == 3 + 4  # rows, then columns of the lattice
+    np.testing.assert_allclose(strips[0], ekm.fan_out[:4], rtol=1e-6)
+    np.testing.assert_allclose(strips[3], ekm.fan_out[::4], rtol=1e-6)
+    neurons = data.series["ekm/map/input/neurons"].values["Points2D:positions"][0]
+    np.testing.assert_allclose(neurons, ekm.fan_in, rtol=1e-6)
+    _, fan_in = data.scalars("ekm/fan_in")
+    _, fan_out = data.scalars("ekm/fan_out")
+    np.testing.assert_allclose(fan_in, ekm.fan_in[[5, 7]], rtol=1e-12)
+    np.testing.assert_allclose(fan_out, ekm.fan_out[[5, 7]])
+    assert list(data.scalars("ekm/winner")[1][:, 0]) == [5, 7]
