@@ -531,3 +531,12 @@ def test_a_stop_is_sent_even_while_another_thread_holds_the_line(peer, monkeypat
         busy.join()
     assert sent_while_busy
     assert peer.commands[peer.commands.index("E") + 1] == "D,0,0"
+
+
+@pytest.mark.parametrize("ending", [b"\r\n", b"\n", b"\r", b"\n\r"])
+def test_replies_with_any_line_ending_are_accepted(ending):
+    port = ScriptedPort(Script(H=[b"h,1,2" + ending, b"h,3,4" + ending]))
+    k = fast(port, stop_on_exit=False)
+    assert k.read_position() == (1, 2)
+    assert k.read_position() == (3, 4)
+    assert k.stats.errors == 0
