@@ -152,11 +152,9 @@ class _Streams:
             s.send_blueprint(*args, **kwargs)
 
     def flush(self) -> None:
+        """Wait for the file; viewers' streams send on their own and are never waited on."""
         if self._file is not None:
             self._file.flush()
-        for v in self._viewers:
-            with contextlib.suppress(RuntimeError):
-                v.flush(timeout_sec=0.0)
 
     def disconnect(self) -> None:
         """Finish the file now; let viewers drain in the background (a dead one takes seconds)."""

@@ -314,3 +314,20 @@ def test_ekm_map_lattice_and_decisions_with_the_whole_weight_matrices(tmp_path):
     np.testing.assert_allclose(fan_in, ekm.fan_in[[5, 7]], rtol=1e-12)
     np.testing.assert_allclose(fan_out, ekm.fan_out[[5, 7]])
     assert list(data.scalars("ekm/winner")[1][:, 0]) == [5, 7]
+
+
+def test_a_viewer_that_is_not_there_neither_stalls_the_run_nor_starves_the_file(tmp_path):
+    path = tmp_path / "viewed.rrd"
+    t0 = time.monotonic()
+    rec = Recorder.open("viewed", path=path, connect="rerun+http://127.0.0.1:9/proxy")
+    opened_s = time.monotonic() - t0
+    t0 = time.monotonic()
+    for step in range(30):
+        rec.set_step(step, step * 0.1)
+        rec.log_pose("truth", Pose(step, 2 * step, 0.0))
+        rec.flush()
+    rec.close()
+    assert time.monotonic() - t0 < 3.0, "logging and flushing wait on the dead viewer"
+    assert opened_s < 15.0
+    data = read_recording(path)
+    assert data.complete and list(data.poses("truth")[0]) == list(range(30))
