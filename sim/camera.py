@@ -14,12 +14,12 @@ import math
 import threading
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 
 from khepera_hil.robot import CameraError, Frame, FrameSource, Point, Pose
+from sim.world import RobotParams, World, arc_step
 from vision.markers import (
     QUIET_ZONE_CELLS,
     MarkerLayout,
@@ -27,9 +27,6 @@ from vision.markers import (
     card_side_mm,
     marker_image,
 )
-
-if TYPE_CHECKING:
-    from sim.world import World
 
 CELL_TEXELS = 16
 """Texture pixels per marker cell: cell edges fall on texel edges, so bilinear warps are exact."""
@@ -49,6 +46,7 @@ LAMP_GLOW_LEVELS = 55.0
 WALL_THICKNESS_MM = 8.0
 BODY_RADIUS_MM = 27.5  # Khepera's 55 mm body, when there is no world to ask
 FLOOR_TEXELS_PER_MM = 1.0
+MAX_BLUR_SAMPLES = 48  # poses averaged for motion blur, at most
 
 
 @dataclass(frozen=True)
@@ -238,16 +236,16 @@ class SyntheticCamera(FrameSource):
             m, cfg = self._model, self.config
             canvas = self._static_layer().copy()
             if target is not None:
-                self._composite(canvas, self._floor_card(self.layout.target_id, target), blur=None)
+                self._composite(canvas, self._floor_card(self.layout.target_id, target))
             if lamps is None:
                 lamps = self.world.lamp_positions() if self.world is not None else []
             for lamp in lamps:
                 self._draw_lamp(canvas, lamp)
             if robot is not None:
                 exposure = cfg.exposure_s if exposure_s is None else exposure_s
-                blur = self._blur_kernel(robot, velocity[0] * exposure)
-                patch = self._robot_patch(robot, pad=blur.shape[0] if blur is not None else 0)
-                self._composite(canvas, patch, blur=blur)
+                self._composite(
+                    canvas, self._robot_patch(self._exposure_poses(robot, velocity, exposure))
+                )
             image = cv2.remap(
                 canvas, m.map1, m.map2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
             )
@@ -338,7 +336,7 @@ class SyntheticCamera(FrameSource):
         )
         canvas = cv2.cvtColor(canvas, cv2.COLOR_GRAY2BGR)
         for mid, pos in self.layout.corner_positions().items():
-            self._composite(canvas, self._floor_card(mid, pos), blur=None, lit=False)
+            self._composite(canvas, self._floor_card(mid, pos), lit=False)
         for outline in outlines:
             self._draw_obstacle(canvas, np.asarray(outline, dtype=np.float64).reshape(-1, 2))
         lit = canvas.astype(np.float32) * m.gain[..., None]
@@ -398,38 +396,50 @@ class SyntheticCamera(FrameSource):
         layer = self._warp_card(marker_id, centre, math.pi / 2, 0.0, roi)
         return _downsample(_Patch(roi, layer), self.config.supersample)
 
-    def _robot_patch(self, pose: Pose, pad: float) -> _Patch | None:
-        """The robot's body (a cylinder) with its marker card on top, supersampled then reduced."""
-        z_top, rid = self.layout.robot_height_mm, self.layout.robot_id
-        centre = pose.point
-        world = self.world
-        radius = world.config.robot.body_radius_mm if world is not None else BODY_RADIUS_MM
-        circle = _circle(centre, radius)
-        base, top = self._to_canvas(circle, 0.0), self._to_canvas(circle, z_top)
-        card = self._card_canvas(rid, centre, pose.theta_rad, z_top)
-        roi = self._roi(np.vstack([base, top, card]), pad)
+    def _robot_patch(self, poses: Sequence[Pose]) -> _Patch | None:
+        """The robot (body cylinder, marker card on top) averaged over the poses it passes
+        through during the exposure: that average is its motion blur."""
+        outlines = [self._robot_outline(p) for p in poses]
+        roi = self._roi(np.vstack([np.vstack(o) for o in outlines]), 0.0)
         if roi is None:
             return None
+        s = self.config.supersample
+        acc = np.zeros(((roi[3] - roi[1]) * s, (roi[2] - roi[0]) * s, 4), np.float32)
+        for pose, (base, top, _) in zip(poses, outlines, strict=True):
+            acc += self._robot_layer(pose, base, top, roi)
+        acc /= len(poses)
+        return _downsample(_Patch(roi, acc), s)
+
+    def _robot_outline(self, pose: Pose) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Canvas pixels of the body's floor circle, its top circle and the top card's corners."""
+        world, z_top = self.world, self.layout.robot_height_mm
+        radius = world.config.robot.body_radius_mm if world is not None else BODY_RADIUS_MM
+        circle = _circle(pose.point, radius)
+        card = self._card_canvas(self.layout.robot_id, pose.point, pose.theta_rad, z_top)
+        return self._to_canvas(circle, 0.0), self._to_canvas(circle, z_top), card
+
+    def _robot_layer(
+        self, pose: Pose, base: np.ndarray, top: np.ndarray, roi: tuple[int, int, int, int]
+    ) -> np.ndarray:
+        """The robot at one pose, supersampled into roi (premultiplied BGRA float32)."""
         s = self.config.supersample
         a = _ss_transform(roi[0], roi[1], s)
         body = np.zeros(((roi[3] - roi[1]) * s, (roi[2] - roi[0]) * s, 4), np.uint8)
         hull = cv2.convexHull(_apply(a, np.vstack([base, top])).astype(np.float32))
         _fill(body, hull.reshape(-1, 2), (*BODY_BGR, 255.0))
         _fill(body, _apply(a, top), (*BODY_TOP_BGR, 255.0))
-        layer = self._warp_card(rid, centre, pose.theta_rad, z_top, roi)
+        layer = self._warp_card(
+            self.layout.robot_id, pose.point, pose.theta_rad, self.layout.robot_height_mm, roi
+        )
         layer += body.astype(np.float32) * (1.0 - layer[..., 3:] / 255.0)
-        return _downsample(_Patch(roi, layer), s)
+        return layer
 
-    def _composite(
-        self, canvas: np.ndarray, patch: _Patch | None, *, blur: np.ndarray | None, lit: bool = True
-    ) -> None:
-        """Lay a patch over the canvas ("over" operator), with motion blur and lighting."""
+    def _composite(self, canvas: np.ndarray, patch: _Patch | None, *, lit: bool = True) -> None:
+        """Lay a patch over the canvas ("over" operator), lit by the uneven light."""
         if patch is None:
             return
         x0, y0, x1, y1 = patch.roi
         layer = patch.bgra
-        if blur is not None:
-            layer = cv2.filter2D(layer, -1, blur, borderType=cv2.BORDER_CONSTANT)
         colour, alpha = layer[..., :3], layer[..., 3:] / 255.0
         if lit:
             colour = colour * self._model.gain[y0:y1, x0:x1, None]
@@ -466,29 +476,40 @@ class SyntheticCamera(FrameSource):
             _fill(canvas, np.array([base[i], base[j], top[j], top[i]]), OBSTACLE_SIDE_BGR)
         _fill(canvas, top, OBSTACLE_TOP_BGR)
 
-    def _blur_kernel(self, robot: Pose, travel_mm: float) -> np.ndarray | None:
-        """Line kernel along the robot's heading in the image: blur_px, or exposure travel."""
+    def _exposure_poses(
+        self, robot: Pose, velocity: tuple[float, float], exposure_s: float
+    ) -> list[Pose]:
+        """Poses the robot passes through while the shutter is open, centred on ``robot``.
+
+        Along its arc (v, omega) over the exposure, or, with ``blur_px``, straight along the
+        heading for blur_px image pixels; spaced at most half a pixel apart."""
         cfg = self.config
         if not cfg.motion_blur:
-            return None
+            return [robot]
+        px_per_mm = self._px_per_mm(robot)
+        if cfg.blur_px is not None:
+            v_mm_s, omega, exposure_s = cfg.blur_px / px_per_mm, 0.0, 1.0
+        else:
+            v_mm_s, omega = velocity
+        reach_mm = self._cards[self.layout.robot_id][1] / math.sqrt(2)
+        smear_px = (abs(v_mm_s) + abs(omega) * reach_mm) * exposure_s * px_per_mm
+        if smear_px < 0.05:
+            return [robot]
+        n = min(MAX_BLUR_SAMPLES, math.ceil(2 * smear_px) + 1)
+        axle = RobotParams().axle_mm
+        poses = []
+        for t in np.linspace(-exposure_s / 2, exposure_s / 2, n):
+            dl, dr = (v_mm_s - omega * axle / 2) * t, (v_mm_s + omega * axle / 2) * t
+            poses.append(arc_step(robot, dl, dr, axle))
+        return poses
+
+    def _px_per_mm(self, robot: Pose) -> float:
+        """Image scale at the robot's top plane, canvas pixels per millimetre."""
         z = self.layout.robot_height_mm
-        step_mm = travel_mm if cfg.blur_px is None else 10.0
-        ends = np.array(
-            [
-                [robot.x_mm, robot.y_mm],
-                [
-                    robot.x_mm + step_mm * math.cos(robot.theta_rad),
-                    robot.y_mm + step_mm * math.sin(robot.theta_rad),
-                ],
-            ]
+        a, b = self._to_canvas(
+            np.array([[robot.x_mm, robot.y_mm], [robot.x_mm + 1.0, robot.y_mm]]), z
         )
-        a, b = self._to_canvas(ends, z)
-        direction = b - a
-        norm = float(np.hypot(*direction))
-        if norm < 1e-9:
-            return None
-        length = norm if cfg.blur_px is None else cfg.blur_px
-        return line_kernel(length, direction / norm) if length >= 0.05 else None
+        return float(np.hypot(*(b - a)))
 
     def _add_noise(self, image: np.ndarray, n: int) -> np.ndarray:
         """Gaussian luminance noise (the same in B, G and R, so a grey image sees exactly
@@ -633,24 +654,6 @@ def _floor_texture(cam: SyntheticCamera, seed: int) -> tuple[np.ndarray, np.ndar
     p = 1.0 / FLOOR_TEXELS_PER_MM
     tex_to_floor = np.array([[p, 0, x0 + 0.5 * p], [0, -p, y1 - 0.5 * p], [0, 0, 1]])
     return tex, tex_to_floor
-
-
-def line_kernel(length_px: float, direction: np.ndarray) -> np.ndarray:
-    """Normalised motion-blur kernel: a segment length_px long along a unit direction."""
-    half = length_px / 2
-    size = 2 * math.ceil(half + 1) + 1
-    c = size // 2
-    kernel = np.zeros((size, size), np.float32)
-    n = max(2, math.ceil(length_px * 8))
-    for t in np.linspace(-half, half, n):
-        x, y = c + t * direction[0], c + t * direction[1]
-        ix, iy = math.floor(x), math.floor(y)
-        fx, fy = x - ix, y - iy
-        kernel[iy, ix] += (1 - fx) * (1 - fy)
-        kernel[iy, ix + 1] += fx * (1 - fy)
-        kernel[iy + 1, ix] += (1 - fx) * fy
-        kernel[iy + 1, ix + 1] += fx * fy
-    return kernel / kernel.sum()
 
 
 def _check_arena(world: World, layout: MarkerLayout) -> None:

@@ -244,6 +244,43 @@ def test_blur_length_follows_the_velocity_and_exposure():
     assert grad[2] < 0.4 * grad[0]
 
 
+def box_kernel(length_px: float) -> np.ndarray:
+    """A horizontal box blur of length_px: each tap weighted by its pixel's overlap."""
+    n = math.ceil(length_px / 2 + 0.5)
+    taps = np.arange(-n, n + 1)
+    w = np.clip(
+        np.minimum(taps + 0.5, length_px / 2) - np.maximum(taps - 0.5, -length_px / 2), 0, None
+    )
+    return (w / w.sum()).astype(np.float32)[None, :]
+
+
+def test_blur_px_is_a_box_smear_of_that_length_along_the_heading():
+    robot = Pose(500, 375, 0.0)  # heading +x: image +u
+    flat = {"noise_sigma": 0.0, "uneven_light": False}
+    sharp_cam = SyntheticCamera(None, CameraConfig(motion_blur=False, **flat))
+    sharp = _robot_crop(sharp_cam, sharp_cam.render(robot, None), robot)
+    blur_cam = SyntheticCamera(None, CameraConfig(blur_px=6.0, **flat))
+    blurred = _robot_crop(blur_cam, blur_cam.render(robot, None), robot)
+
+    def off(length: float) -> float:
+        reference = cv2.filter2D(sharp, -1, box_kernel(length), borderType=cv2.BORDER_REPLICATE)
+        return float(np.abs(blurred - reference).mean())
+
+    assert off(6.0) < 0.2 * float(np.abs(blurred - sharp).mean())
+    assert off(6.0) < off(4.0) and off(6.0) < off(8.0)
+
+
+def test_exposure_is_centred_on_the_pose_forward_equals_backward():
+    cam = SyntheticCamera(None, CameraConfig(noise_sigma=0.0))
+    robot = Pose(400, 300, 0.8)
+    still = cam.render(robot, None).astype(int)
+    for v, omega in ((300.0, 0.0), (0.0, 15.0), (200.0, 6.0)):
+        ahead = cam.render(robot, None, velocity=(v, omega), exposure_s=0.02).astype(int)
+        back = cam.render(robot, None, velocity=(-v, -omega), exposure_s=0.02).astype(int)
+        assert np.abs(ahead - still).max() > 40  # smeared, turning too
+        assert np.abs(ahead - back).max() <= 2  # the same smear: no lag, no lead
+
+
 def test_uneven_light_darkens_the_image_corners():
     def floor_levels(cfg: CameraConfig) -> tuple[float, float]:
         cam = SyntheticCamera(None, cfg)
