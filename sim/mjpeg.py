@@ -24,6 +24,7 @@ log = logging.getLogger(__name__)
 BOUNDARY = "khepera-frame"
 STREAM_PATH = "/stream.mjpg"
 FRAME_PATH = "/frame.jpg"
+DEFAULT_FPS = 15.0
 
 
 class _Frames:
@@ -73,16 +74,20 @@ class _Frames:
 
 
 class MjpegServer:
-    """An HTTP server thread streaming ``camera`` as MJPEG on ``host:port`` (0 = any free port)."""
+    """An HTTP server thread streaming ``camera`` as MJPEG on ``host:port`` (0 = any free port).
+
+    ``fps`` caps the render rate; None takes the camera's ``config.fps`` (else 15)."""
 
     def __init__(
         self,
         camera: FrameSource,
         port: int = 0,
         host: str = "127.0.0.1",
-        fps: float = 15.0,
+        fps: float | None = None,
         quality: int = 90,
     ) -> None:
+        if fps is None:  # the camera's own rate when it has one (SyntheticCamera.config.fps)
+            fps = float(getattr(getattr(camera, "config", None), "fps", DEFAULT_FPS))
         if fps <= 0:
             raise ValueError(f"MJPEG fps must be positive, got {fps}")
         if not 1 <= quality <= 100:
@@ -95,6 +100,7 @@ class MjpegServer:
             raise CameraError(f"cannot serve the camera on {host}:{port}: {e}") from e
         self._httpd.daemon_threads = True
         self.host = host
+        self.fps = fps
         self.port = int(self._httpd.server_address[1])
         self._thread = threading.Thread(
             target=self._httpd.serve_forever,

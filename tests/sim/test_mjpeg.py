@@ -154,6 +154,12 @@ def test_close_frees_the_port_and_a_busy_port_is_a_camera_error():
     MjpegServer(Numbered(), port).close()
 
 
+def test_fps_defaults_to_the_cameras_own():
+    camera = SyntheticCamera(None, CameraConfig(fps=12.5))
+    with MjpegServer(camera, 0) as server, MjpegServer(Numbered(), 0) as other:
+        assert server.fps == 12.5 and other.fps == 15.0
+
+
 def test_bad_settings_are_rejected():
     with pytest.raises(ValueError, match="fps"):
         MjpegServer(Numbered(), 0, fps=0)
