@@ -539,13 +539,8 @@ def _build_model(cfg: CameraConfig, layout: MarkerLayout) -> _Model:
             [0.0, 0.0, 1.0],
         ]
     )
-    mapx, mapy = _undistort_maps(cfg, k, dist)
-    ox, oy = math.floor(mapx.min()) - 2, math.floor(mapy.min()) - 2
-    size = (math.ceil(mapx.max()) - ox + 3, math.ceil(mapy.max()) - oy + 3)
-    if size[0] * size[1] > 16 * cfg.width_px * cfg.height_px:
-        raise ValueError("camera distortion too strong: the undistorted view is unbounded")
-    map1, map2 = cv2.convertMaps(
-        (mapx - ox).astype(np.float32), (mapy - oy).astype(np.float32), cv2.CV_16SC2
+    (ox, oy), size, map1, map2 = _distortion_maps(
+        cfg.width_px, cfg.height_px, focal, cfg.k1, cfg.k2
     )
     gain = _lighting(cfg, k, (ox, oy), size)
     return _Model(
@@ -595,19 +590,37 @@ def _fit_focal(
     return float(min(half_w / np.abs(norm[:, 0]).max(), half_h / np.abs(norm[:, 1]).max()))
 
 
-def _undistort_maps(
-    cfg: CameraConfig, k: np.ndarray, dist: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """For every output (distorted) pixel, the undistorted pixel it sees."""
+@functools.lru_cache(maxsize=4)
+def _distortion_maps(
+    width_px: int, height_px: int, focal_px: float, k1: float, k2: float
+) -> tuple[tuple[int, int], tuple[int, int], np.ndarray, np.ndarray]:
+    """The lens as a remap: for every output (distorted) pixel, the undistorted canvas pixel it
+    sees; with the canvas origin and size that cover them all. Cached: it takes a while."""
+    k = np.array(
+        [
+            [focal_px, 0.0, (width_px - 1) / 2.0],
+            [0.0, focal_px, (height_px - 1) / 2.0],
+            [0.0, 0.0, 1.0],
+        ]
+    )
     xs, ys = np.meshgrid(
-        np.arange(cfg.width_px, dtype=np.float64), np.arange(cfg.height_px, dtype=np.float64)
+        np.arange(width_px, dtype=np.float64), np.arange(height_px, dtype=np.float64)
     )
     pix = np.stack([xs.ravel(), ys.ravel()], axis=1).reshape(-1, 1, 2)
     criteria = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 50, 1e-9)
-    und = cv2.undistortPoints(pix, k, dist, P=k, criteria=criteria).reshape(
-        cfg.height_px, cfg.width_px, 2
+    und = cv2.undistortPoints(pix, k, np.array([k1, k2, 0.0, 0.0, 0.0]), P=k, criteria=criteria)
+    mapx, mapy = (
+        und[:, 0, 0].reshape(height_px, width_px),
+        und[:, 0, 1].reshape(height_px, width_px),
     )
-    return und[..., 0], und[..., 1]
+    ox, oy = math.floor(mapx.min()) - 2, math.floor(mapy.min()) - 2
+    size = (math.ceil(mapx.max()) - ox + 3, math.ceil(mapy.max()) - oy + 3)
+    if size[0] * size[1] > 16 * width_px * height_px:
+        raise ValueError("camera distortion too strong: the undistorted view is unbounded")
+    map1, map2 = cv2.convertMaps(
+        (mapx - ox).astype(np.float32), (mapy - oy).astype(np.float32), cv2.CV_16SC2
+    )
+    return (ox, oy), size, map1, map2
 
 
 def _lighting(
