@@ -124,6 +124,7 @@ class RunSummary:
     commands_by_letter: dict[str, int]
     protocol_errors: int
     retries: int
+    resyncs: int
     camera_frames: int
     camera_bytes: int
     frames_without_pose: int
@@ -351,7 +352,8 @@ def summarize(data: RecordingData) -> RunSummary:
         commands_sent=len(commands),
         commands_by_letter=dict(sorted(Counter(_letter(c) for c in commands).items())),
         protocol_errors=len(errors),
-        retries=sum(1 for a in attempts if a and int(a) > 1),
+        retries=sum(1 for a in attempts if a is not None and int(a) > 1),
+        resyncs=sum(1 for a in attempts if a is not None and int(a) == 0),
         camera_frames=len(data.series["camera/image"]) if "camera/image" in data.series else 0,
         camera_bytes=int(data.blob_bytes.get("camera/image", 0)),
         frames_without_pose=int(np.sum(tracked < 0.5)),
@@ -415,7 +417,7 @@ def format_summary(s: RunSummary) -> str:
         f"path        {mm(s.path_length_mm)} ({s.pose_source or 'no poses'})",
         f"target      {_xy(s.target)}  final distance {mm(s.final_distance_mm)}",
         f"serial      {s.commands_sent} commands {s.commands_by_letter or ''}, "
-        f"{s.protocol_errors} errors, {s.retries} retries",
+        f"{s.protocol_errors} errors, {s.retries} retries, {s.resyncs} resyncs",
         f"camera      {s.camera_frames} frames ({s.camera_bytes / 1e6:.1f} MB), "
         f"{s.frames_without_pose} without a pose, {s.tracking_losses} tracking losses",
         f"events      {s.warnings} warnings",

@@ -482,9 +482,12 @@ class Recorder:
         if self._stream is None:
             return
         self._raise_worker_error()
-        image = np.asarray(frame.image)
+        image = np.asarray(frame.image) if frame.image is not None else None
+        if image is not None and (image.ndim not in (2, 3) or image.size == 0):
+            image = None
         width = self.config.frame_width_px
-        scale = width / image.shape[1] if width and image.shape[1] > width else 1.0
+        wide = image is not None and width and image.shape[1] > width
+        scale = width / image.shape[1] if wide else 1.0
         with self._lock:
             stamp = (self._step, self._sim_s, self._wall_ns)
             ok = observation.ok
@@ -503,7 +506,8 @@ class Recorder:
             self._tracked = ok
             if markers is not None:
                 self._log_markers(markers, scale)
-        self._frames.put((stamp, image))
+        if image is not None:
+            self._frames.put((stamp, image))
 
     def _log_markers(self, markers: Any, scale: float) -> None:
         if hasattr(markers, "ids") and hasattr(markers, "corners"):
@@ -604,17 +608,19 @@ class Recorder:
     # -- text -----------------------------------------------------------------------------
 
     def log_serial(self, event: Any) -> None:
-        """A driver TrafficEvent: the command and its reply; errors and retries as WARN."""
+        """A driver TrafficEvent: the command and its reply; errors, retries, resyncs as WARN."""
         if self._stream is None:
             return
         command = str(event.command)
         reply = "" if event.reply is None else str(event.reply)
         error = "" if event.error is None else str(event.error)
-        attempt = int(getattr(event, "attempt", 1) or 1)
+        attempt = int(getattr(event, "attempt", 1))
         text = f"{command} -> {reply}" if not error else f"{command} !! {error}"
-        if attempt > 1:
+        if attempt == 0:
+            text += " (resync probe)"
+        elif attempt > 1:
             text += f" (attempt {attempt})"
-        level = "WARN" if error or attempt > 1 else "INFO"
+        level = "WARN" if error or attempt != 1 else "INFO"
         rr = self._rr
         with self._lock:
             self._row(

@@ -158,6 +158,7 @@ def _serial(recorder: Recorder, run: LoggedRun, step: int, t: float, cmd: WheelS
         events.append(TrafficEvent(t, d, "d", None, 1))
     if step in ERROR_STEPS:
         events.append(TrafficEvent(t, "N", "z,bad", "unexpected reply 'z,bad'", 1))
+        events.append(TrafficEvent(t, "B", "b,5.02,5.01", None, 0))
     else:
         events.append(TrafficEvent(t, "N", "n,0,0,0,0,0,0,0,0", None, 1))
     for e in events:

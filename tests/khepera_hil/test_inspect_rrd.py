@@ -51,10 +51,11 @@ def test_summary_matches_the_run(recorded):
     assert s.path_length_mm > 100
     assert s.target == pytest.approx((TARGET.x_mm, TARGET.y_mm))
     assert s.final_distance_mm == pytest.approx(run.truth[-1].point.distance_to(TARGET), abs=0.01)
-    assert s.commands_sent == len(run.serial) == 40 * 2 + len(RETRY_STEPS)
-    assert s.commands_by_letter == {"D": 40 + len(RETRY_STEPS), "N": 40}
+    assert s.commands_sent == len(run.serial) == 40 * 2 + len(RETRY_STEPS) + len(ERROR_STEPS)
+    assert s.commands_by_letter == {"B": len(ERROR_STEPS), "D": 40 + len(RETRY_STEPS), "N": 40}
     assert s.protocol_errors == len(RETRY_STEPS) + len(ERROR_STEPS)
     assert s.retries == len(RETRY_STEPS)
+    assert s.resyncs == len(ERROR_STEPS)
     assert s.camera_frames == run.frames == 40
     assert s.camera_bytes > 40 * 1000
     assert s.frames_without_pose == len(LOST_FRAMES)

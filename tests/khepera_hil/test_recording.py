@@ -18,7 +18,13 @@ from recording_runs import LOST_FRAMES, TARGET, record
 from rerun.chunk import RrdReader
 
 from khepera_hil.inspect_rrd import read_recording
-from khepera_hil.recording import Recorder, RecorderConfig, add_recording_args, default_rrd_path
+from khepera_hil.recording import (
+    Recorder,
+    RecorderConfig,
+    RecordingError,
+    add_recording_args,
+    default_rrd_path,
+)
 from khepera_hil.robot import Frame, Observation, Pose, TrackingStatus, WheelSpeeds
 
 HERE = Path(__file__).parent
@@ -112,11 +118,12 @@ def test_serial_traffic_is_text_with_retries_and_errors_as_warnings(recorded):
     texts = log.column("TextLog:text")
     for e, level, text in zip(run.serial, levels, texts, strict=True):
         assert text.startswith(e.command)
-        bad = e.error is not None or e.attempt > 1
+        bad = e.error is not None or e.attempt != 1
         assert level == ("WARN" if bad else "INFO"), text
         assert (e.error or e.reply) in text
     assert "D,4,4 !! timeout" not in texts  # commands carry their real arguments
     assert any("(attempt 2)" in t for t in texts)
+    assert any(t.startswith("B -> b,5.02") and "resync" in t for t in texts)
 
 
 def test_frames_are_jpeg_of_the_logged_size_with_marker_outlines(recorded):
@@ -331,3 +338,20 @@ def test_a_viewer_that_is_not_there_neither_stalls_the_run_nor_starves_the_file(
     assert opened_s < 15.0
     data = read_recording(path)
     assert data.complete and list(data.poses("truth")[0]) == list(range(30))
+
+
+def test_an_unwritable_path_is_a_recording_error_naming_it(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    with pytest.raises(RecordingError, match=r"cannot write recording .*file/run\.rrd"):
+        Recorder.open("x", path=blocker / "run.rrd")
+
+
+def test_a_frame_without_an_image_logs_its_status_but_no_picture(tmp_path):
+    path = tmp_path / "noimage.rrd"
+    with Recorder.open("x", path=path) as rec:
+        rec.set_step(0, 0.0)
+        rec.log_frame(Frame(None, 0.0, 0), Observation(0.0, None, None, TrackingStatus.NO_FRAME))
+    data = read_recording(path)
+    assert "camera/image" not in data.series
+    assert data.series["camera/status"].column("status") == ["no_frame"]
