@@ -21,10 +21,16 @@ def register(subparsers: Any) -> None:
             "print. PDF: one multi-page file. PNG: NAME.png, NAME-2.png, ... (with DPI set)."
         ),
     )
-    p.add_argument("--out", required=True, type=sheet_path, help="FILE.png or FILE.pdf")
-    p.add_argument("--layout", type=Path, default=None, help="marker layout JSON (defaults)")
-    p.add_argument("--arena", type=arena_spec, default=None, help="arena WxH in mm (1000x750)")
-    p.add_argument("--dpi", type=dpi_value, default=300, help="print resolution (300)")
+    p.add_argument(
+        "--out", required=True, type=sheet_path, metavar="FILE", help="FILE.png or FILE.pdf"
+    )
+    p.add_argument(
+        "--layout", type=Path, default=None, metavar="FILE", help="marker layout JSON (defaults)"
+    )
+    p.add_argument(
+        "--arena", type=arena_spec, default=None, metavar="WxH", help="arena in mm (1000x750)"
+    )
+    p.add_argument("--dpi", type=dpi_value, default=300, help="print dots per inch (300)")
     p.set_defaults(func=run)
 
 
@@ -50,6 +56,7 @@ def arena_spec(text: str) -> str:
 
 
 def dpi_value(text: str) -> int:
+    """A print resolution, 72..2400 dots per inch."""
     try:
         dpi = int(text)
     except ValueError:
