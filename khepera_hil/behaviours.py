@@ -22,6 +22,9 @@ log = logging.getLogger(__name__)
 DARK_LEVEL = 450
 """Ambient reading of a Khepera I in the dark (500 on a Khepera II)."""
 
+AVOID_PROXIMITY = 300
+"""Front proximity reading (about 40 mm from a wall) above which the robot turns away."""
+
 
 def light_bearing(
     ambient: Sequence[int], dark_level: float = DARK_LEVEL, min_activation: float = 10.0
@@ -56,7 +59,7 @@ class FollowConfig:
     duration_s: float | None = None
     max_steps: int | None = None
     dark_level: float = DARK_LEVEL
-    avoid_proximity: int = 0
+    avoid_proximity: int = AVOID_PROXIMITY
 
     def __post_init__(self) -> None:
         if self.delta_mm <= 0 or self.dt_s <= 0:

@@ -129,11 +129,20 @@ def _example(sent: WheelSpeeds, dt_s: float, before: Observation, after: Observa
     theta, delta = displacement(before.robot, after.robot)
     b, a = before.robot, after.robot
     return Example(
-        wl=sent.left, wr=sent.right, theta_rad=theta, delta_mm=delta, dt_s=dt_s,
-        t_start_s=before.t_s, t_end_s=after.t_s,
-        x_start_mm=b.x_mm, y_start_mm=b.y_mm, theta_start_rad=b.theta_rad,
-        x_end_mm=a.x_mm, y_end_mm=a.y_mm, theta_end_rad=a.theta_rad,
-    )  # fmt: skip
+        wl=sent.left,
+        wr=sent.right,
+        theta_rad=theta,
+        delta_mm=delta,
+        dt_s=dt_s,
+        t_start_s=before.t_s,
+        t_end_s=after.t_s,
+        x_start_mm=b.x_mm,
+        y_start_mm=b.y_mm,
+        theta_start_rad=b.theta_rad,
+        x_end_mm=a.x_mm,
+        y_end_mm=a.y_mm,
+        theta_end_rad=a.theta_rad,
+    )
 
 
 def _sighting(robot: Robot, max_lost: int, stats: CollectStats) -> Observation:

@@ -257,8 +257,10 @@ class _Adapter:
             self.bad = self.bad + steps if wrong else 0
             if self.bad >= c.adapt_trigger:
                 self.active, self.good, self.switches = True, 0, self.switches + 1
-                return (f"adapting: forward model off by {error_mm:.1f} mm and "
-                        f"{error_rad:.2f} rad per step")  # fmt: skip
+                return (
+                    f"adapting: forward model off by {error_mm:.1f} mm and "
+                    f"{error_rad:.2f} rad per step"
+                )
             return None
         if steps != 1:
             return None
@@ -385,8 +387,9 @@ class _GotoLoop:
 
     def _use_fix(self, fix: Pose) -> None:
         if self.adapter is not None and self.last_fix is not None and self.believed is not None:
-            message = self.adapter.on_fix(fix, self.believed, self.last_fix, self.since_fix,
-                                          self.sent)  # fmt: skip
+            message = self.adapter.on_fix(
+                fix, self.believed, self.last_fix, self.since_fix, self.sent
+            )
             _event(self.recorder, message)
         self.believed, self.last_fix, self.since_fix, self.lost = fix, fix, 0, 0
 
@@ -397,8 +400,17 @@ class _GotoLoop:
         predicted = self.steering.predict(self.sent)
         _log_step(self.recorder, self.steering, decision, self.believed, goal)
         adapting = self.adapter is not None and self.adapter.active
-        record = StepRecord(step, self.robot.clock.now(), self.believed, fix, decision.query,
-                            decision.winner, self.sent, predicted, adapting)  # fmt: skip
+        record = StepRecord(
+            step,
+            self.robot.clock.now(),
+            self.believed,
+            fix,
+            decision.query,
+            decision.winner,
+            self.sent,
+            predicted,
+            adapting,
+        )
         self.result.records.append(record)
         if self.on_step is not None:
             self.on_step(record)

@@ -78,9 +78,13 @@ def run(args: argparse.Namespace) -> int:
             layout = MarkerLayout()
             arena = (layout.arena_w_mm, layout.arena_h_mm)
         config = CollectConfig(
-            n=args.n, speeds=args.speeds, dt_s=args.dt, arena_mm=arena,
-            margin_mm=args.margin, seed=args.seed,
-        )  # fmt: skip
+            n=args.n,
+            speeds=args.speeds,
+            dt_s=args.dt,
+            arena_mm=arena,
+            margin_mm=args.margin,
+            seed=args.seed,
+        )
         start = writer.count
         stats = collect(robot, writer, config, progress=stderr_progress())
     print(

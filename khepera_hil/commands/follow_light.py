@@ -61,9 +61,13 @@ def run(args: argparse.Namespace) -> int:
     check_robot_args(args.parser, args)
     steering = steering_from_args(args, args.dt)
     config = FollowConfig(
-        delta_mm=args.delta, dt_s=args.dt, duration_s=args.duration, max_steps=args.max_steps,
-        dark_level=args.dark, avoid_proximity=args.avoid,
-    )  # fmt: skip
+        delta_mm=args.delta,
+        dt_s=args.dt,
+        duration_s=args.duration,
+        max_steps=args.max_steps,
+        dark_level=args.dark,
+        avoid_proximity=args.avoid,
+    )
     with open_robot(args, "follow-light") as robot:
         result = follow_light(robot, steering, config)
         summary = {

@@ -141,10 +141,15 @@ def run(args: argparse.Namespace) -> int:
     check_robot_args(args.parser, args)
     steering = steering_from_args(args, args.dt)
     config = GotoConfig(
-        mode=args.mode, dt_s=args.dt, arrival_mm=args.arrival, max_steps=args.max_steps,
-        heading_rule=args.heading_rule, max_lost=args.max_lost,
-        wall_proximity=args.wall_proximity, adapt=args.adapt,
-    )  # fmt: skip
+        mode=args.mode,
+        dt_s=args.dt,
+        arrival_mm=args.arrival,
+        max_steps=args.max_steps,
+        heading_rule=args.heading_rule,
+        max_lost=args.max_lost,
+        wall_proximity=args.wall_proximity,
+        adapt=args.adapt,
+    )
     with open_robot(args, "goto") as robot:
         if args.target is not None and getattr(robot, "world", None) is not None:
             robot.world.target = args.target

@@ -1,0 +1,112 @@
+"""``khepera-hil experiment``: the paper's Figures 4, 6 and 7 on the built-in emulator."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from typing import Any
+
+from khepera_hil.commands.goto import nonnegative_int, positive_float
+
+FIGURES = ("fig6", "fig4", "fig7")
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "experiment",
+        help="run the paper's experiments (fig6, fig4, fig7) on the built-in emulator",
+        description=(
+            "fig6: collect examples by learning by doing, train the EKM, drive every condition "
+            "(camera, blind, halved left wheel with camera / fixes every 2, 5, 10 steps / "
+            "adaptation) and the analytic baseline over the same seeded start/target pairs; "
+            "writes fig6.json and fig6.png. fig4: the trained map drawn as the paper's "
+            "Figure 4. fig7: light following from starts shadowed by obstacles, and after a "
+            "moving lamp. The synthetic camera and the tracker are in the loop; wheel ground "
+            "speeds carry 3%% noise; everything is reproducible from --seed."
+        ),
+    )
+    p.add_argument("figure", choices=FIGURES, help="which experiment")
+    p.add_argument("--out", required=True, help="directory for the results")
+    p.add_argument("--pairs", type=positive_int, default=100, help="fig6 start/target pairs")
+    p.add_argument("--starts", type=positive_int, default=20, help="fig7 shadowed starts (20)")
+    p.add_argument(
+        "--examples",
+        type=positive_int,
+        default=1000,
+        help="examples to collect before training (1000)",
+    )
+    p.add_argument("--model", help="use this trained map instead of collecting (fig4, fig7)")
+    p.add_argument("--seed", type=nonnegative_int, default=0, help="seed of everything (0)")
+    p.add_argument(
+        "--camera-size",
+        type=size_arg,
+        default=(1280, 720),
+        metavar="WxH",
+        help="synthetic camera resolution (1280x720)",
+    )
+    p.add_argument(
+        "--workers",
+        type=positive_int,
+        default=None,
+        help="processes for the fig6 conditions (default: up to 2 cores)",
+    )
+    p.add_argument("--delta", type=positive_float, default=20.0, help="fig7 distance per step")
+    p.add_argument("--json", action="store_true", help="also print the results as JSON")
+    p.set_defaults(func=run, parser=p)
+
+
+def positive_int(text: str) -> int:
+    value = nonnegative_int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{value} must be >= 1")
+    return value
+
+
+def size_arg(text: str) -> tuple[int, int]:
+    w, _, h = text.lower().partition("x")
+    if not (w.isdigit() and h.isdigit()) or int(w) < 16 or int(h) < 16:
+        raise argparse.ArgumentTypeError(
+            f"size must be WIDTHxHEIGHT pixels, like 960x540: {text!r}"
+        )
+    return int(w), int(h)
+
+
+def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from khepera_hil import experiments as ex
+
+    if args.model and args.figure == "fig6":
+        args.parser.error("fig6 collects and trains its own map; --model is for fig4 and fig7")
+    if args.model and not Path(args.model).exists():
+        args.parser.error(f"--model {args.model} does not exist")
+    config = ex.ExperimentConfig(
+        seed=args.seed,
+        pairs=args.pairs,
+        examples=args.examples,
+        camera_px=args.camera_size,
+        workers=args.workers or ex.default_workers(),
+    )
+    progress = ex.stderr_progress(f"experiment {args.figure}")
+    out = Path(args.out)
+    if args.figure == "fig6":
+        result = ex.run_fig6(out, args.pairs, args.seed, config=config, progress=progress)
+        print(ex.describe_fig6(result, out))
+    elif args.figure == "fig4":
+        path = ex.run_fig4(out, model=args.model, seed=args.seed, config=config, progress=progress)
+        result = {"figure": str(path)}
+        print(f"experiment fig4: wrote {path}")
+    else:
+        result = ex.run_fig7(
+            out,
+            args.starts,
+            args.seed,
+            model=args.model,
+            delta_mm=args.delta,
+            config=config,
+            progress=progress,
+        )
+        print(ex.describe_fig7(result, out))
+    if args.json:
+        print(json.dumps(result, indent=2))
+    return 0

@@ -1,0 +1,167 @@
+"""The experiments end to end on the emulator (camera and tracker in the loop), kept small."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+
+from khepera_hil import experiments as ex
+from khepera_hil.cli import main
+from khepera_hil.control import EkmSteering, GotoConfig, goto
+from khepera_hil.robot import Point, Pose
+
+SMALL = ex.ExperimentConfig(examples=250, camera_px=(800, 450), workers=1)
+KEYS = {
+    "success_15mm",
+    "success_30mm",
+    "median_steps",
+    "path_ratio",
+    "median_error_mm",
+    "p90_error_mm",
+    "n",
+}
+
+
+@pytest.fixture(scope="module")
+def fig6(tmp_path_factory):
+    out = tmp_path_factory.mktemp("fig6")
+    conditions = {n: ex.CONDITIONS[n] for n in ("camera", "blind", "halved_adapt_every_5")}
+    result = ex.run_fig6(
+        out,
+        pairs=4,
+        seed=1,
+        config=SMALL,
+        conditions=conditions,
+        baselines={"analytic": ex.BASELINES["analytic"]},
+    )
+    return out, result
+
+
+def test_pairs_respect_walls_and_distances():
+    pairs = ex.make_pairs(200, 3, (1000.0, 750.0))
+    assert pairs == ex.make_pairs(200, 3, (1000.0, 750.0))
+    for start, target in pairs:
+        for p in (start.point, target):
+            assert 100 <= p.x_mm <= 900 and 100 <= p.y_mm <= 650
+        assert 150 <= start.point.distance_to(target) <= 600
+    headings = [s.theta_rad for s, _ in pairs]
+    assert min(headings) < -2.8 and max(headings) > 2.8  # random headings all round
+
+
+def test_fig6_writes_the_schema_and_the_camera_gets_there(fig6):
+    out, _ = fig6
+    stored = json.loads((out / "fig6.json").read_text())
+    assert stored["seed"] == 1 and set(stored) >= {"conditions", "baselines", "model", "seed"}
+    assert set(stored["conditions"]) == {"camera", "blind", "halved_adapt_every_5"}
+    for group in ("conditions", "baselines"):
+        for m in stored[group].values():
+            assert set(m) == KEYS and m["n"] == 4
+    camera = stored["conditions"]["camera"]
+    assert camera["success_15mm"] >= 0.75 and camera["median_error_mm"] < 10.0
+    assert 1.0 <= camera["path_ratio"] < 1.3
+    assert stored["model"]["examples"] == 250
+    assert (out / "fig6.png").stat().st_size > 10_000
+    assert (out / "model.npz").exists() and (out / "examples.csv").exists()
+
+
+def test_adaptation_switches_on_for_the_halved_wheel(fig6):
+    _, result = fig6
+    d = result["details"]["halved_adapt_every_5"]
+    assert d["adapt_switches"] >= 1 and d["online_examples"] >= 3
+    assert result["details"]["camera"]["adapt_switches"] == 0
+
+
+def test_goto_modes_on_the_emulator(fig6):
+    from khepera_hil.ekm import ExtendedKohonenMap
+
+    out, _ = fig6
+    ekm = ExtendedKohonenMap.load(out / "model.npz")
+    config = ex.replace(SMALL, camera_px=(800, 450))
+    start, target = Pose(250.0, 250.0, 0.4), Point(600.0, 450.0)
+    with ex.emulated(ex.fig6_world(2), config) as rig:
+        for mode, within in (("camera", 15.0), ("every:3", 30.0), ("blind", 60.0)):
+            rig.world.target = target
+            ex._teleport(rig, start)
+            result = goto(rig, EkmSteering(ekm), target, GotoConfig(mode=mode))
+            assert result.arrived, mode
+            assert rig.world.pose().point.distance_to(target) < within, mode
+            assert rig.world.velocity() == (0.0, 0.0)
+
+
+def test_fig4_and_fig7_reuse_the_model(fig6, tmp_path):
+    out, _ = fig6
+    path = ex.run_fig4(tmp_path, model=out / "model.npz")
+    assert path.name == "fig4.png" and path.stat().st_size > 10_000
+    result = ex.run_fig7(tmp_path, starts=3, model=out / "model.npz", max_steps=150, config=SMALL)
+    o = result["obstacles"]
+    assert o["n"] == 3 and o["reach_share"] >= 2 / 3
+    assert "obstacles_without_avoidance" in result
+    assert result["moving_lamp"]["steps"] == 300
+    assert math.isfinite(result["moving_lamp"]["mean_distance_mm"])
+    assert json.loads((tmp_path / "fig7.json").read_text())["obstacles"] == o
+    assert (tmp_path / "fig7.png").exists()
+
+
+def test_shadowed_starts_cannot_see_the_lamp():
+    world = ex.fig7_world(0)
+    scene = world.scene()
+    lamp = world.lamps[0]
+    import numpy as np
+
+    for s in ex.shadowed_starts(world, 10, 4):
+        assert scene.blocked(np.array([s.x_mm, s.y_mm]), np.array([lamp.x_mm, lamp.y_mm]))
+        assert scene.clearance_mm(s.x_mm, s.y_mm) >= 60.0
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["experiment", "fig9", "--out", "x"], "invalid choice"),
+        (["experiment", "fig6", "--out", "x", "--pairs", "0"], "must be >= 1"),
+        (["experiment", "fig6", "--out", "x", "--camera-size", "big"], "WIDTHxHEIGHT"),
+        (["experiment", "fig6", "--out", "x", "--model", "m.npz"], "fig6 collects"),
+        (["experiment", "fig7", "--out", "x", "--model", "missing.npz"], "does not exist"),
+        (["goto", "--model", "m.npz", "--emulator"], "--target"),
+        (["goto", "--model", "m.npz", "--target", "1;2", "--emulator"], "X,Y"),
+        (
+            ["goto", "--model", "m.npz", "--target", "1,2", "--mode", "every:0", "--emulator"],
+            "mode must be",
+        ),
+        (["goto", "--model", "m.npz", "--target", "1,2"], "say which robot"),
+        (["goto", "--target", "1,2", "--emulator", "--no-record"], "--model is required"),
+        (["follow-light", "--model", "m.npz", "--delta", "-3", "--emulator"], "must be positive"),
+        (["collect", "--out", "d.csv", "--speeds", "5:0", "--emulator"], "LOW <= HIGH"),
+    ],
+)
+def test_command_argument_errors(argv, message, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    assert e.value.code == 2
+    assert message in capsys.readouterr().err
+
+
+def test_collect_refuses_to_overwrite_without_resume(tmp_path, capsys):
+    out = tmp_path / "d.csv"
+    out.write_text("wl,wr\n")
+    with pytest.raises(SystemExit):
+        main(["collect", "--out", str(out), "--emulator", "--no-record"])
+    assert "--resume" in capsys.readouterr().err
+
+
+def test_collect_train_goto_from_the_command_line(tmp_path, capsys):
+    data, model = tmp_path / "d.csv", tmp_path / "m.npz"
+    robot = ["--emulator", "--camera-size", "800x450", "--no-record"]
+    assert main(["collect", "--n", "120", "--out", str(data), *robot]) == 0
+    assert main(["collect", "--n", "150", "--out", str(data), "--resume", *robot]) == 0
+    assert len(data.read_text().splitlines()) == 151
+    assert main(["train", str(data), "--out", str(model)]) == 0
+    capsys.readouterr()
+    code = main(["goto", "--model", str(model), "--target-marker", "--json", *robot])
+    summary = json.loads(capsys.readouterr().out)
+    assert code == 0 and summary["reason"] == "arrived"
+    assert summary["camera_distance_mm"] < 15.0
+    assert main(["follow-light", "--model", str(model), "--max-steps", "5", *robot]) == 0
+    assert "after 5 steps" in capsys.readouterr().out
