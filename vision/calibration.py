@@ -470,6 +470,7 @@ class FloorCalibrator:
     A marker's pixel corners are averaged while the camera stays put (less noise); when most of
     the markers seen jump by more than ``move_tol_px`` the camera was bumped: the averages
     restart from this frame and the mapping is refitted. A lone marker that jumps is ignored.
+    The fit is redone only when the averages move by more than ``refit_tol_px``.
     """
 
     def __init__(
@@ -479,16 +480,19 @@ class FloorCalibrator:
         *,
         move_tol_px: float = 2.0,
         memory: int = 30,
+        refit_tol_px: float = 0.02,
     ) -> None:
         self.layout = layout
         self.intrinsics = intrinsics
         self.move_tol_px = move_tol_px
         self.memory = memory
+        self.refit_tol_px = refit_tol_px
         self.mapping: FloorMapping | None = None
         self.moved = False
         self.error = "no corner markers seen yet"
         self._mean: dict[int, np.ndarray] = {}
         self._count: dict[int, int] = {}
+        self._fitted: dict[int, np.ndarray] = {}
 
     def update(
         self, markers: Mapping[int, np.ndarray], image_size: tuple[int, int]
@@ -502,9 +506,7 @@ class FloorCalibrator:
         self.moved = False
         if not seen:
             return self.mapping
-        jumped = [
-            i for i, c in seen.items() if i in self._mean and self._shift(i, c) > self.move_tol_px
-        ]
+        jumped = [i for i, c in seen.items() if (self.shift_px(i, c) or 0.0) > self.move_tol_px]
         if jumped and 2 * len(jumped) >= len(seen.keys() & self._mean.keys()):
             self.moved = True
             self._mean.clear()
@@ -515,8 +517,16 @@ class FloorCalibrator:
             n = min(self._count.get(i, 0) + 1, self.memory)
             self._count[i] = n
             self._mean[i] = c if n == 1 else self._mean[i] + (c - self._mean[i]) / n
-        self.refit(image_size, stale_ok=not self.moved)
+        if self.moved or self._changed():
+            self.refit(image_size, stale_ok=not self.moved)
         return self.mapping
+
+    def _changed(self) -> bool:
+        """Whether the averaged corners moved (by ``refit_tol_px``) since the last fit."""
+        if self._fitted.keys() != self._mean.keys():
+            return True
+        tol = self.refit_tol_px
+        return any(np.abs(self._mean[i] - c).max() > tol for i, c in self._fitted.items())
 
     def refit(self, image_size: tuple[int, int], *, stale_ok: bool = True) -> None:
         """Fit again from the averaged corners; keeps the old mapping on failure if ``stale_ok``."""
@@ -532,6 +542,11 @@ class FloorCalibrator:
             self.error = str(e)
             if not stale_ok:
                 self.mapping = None
+        self._fitted = {i: c.copy() for i, c in self._mean.items()}
 
-    def _shift(self, marker_id: int, corners: np.ndarray) -> float:
-        return float(np.linalg.norm(corners - self._mean[marker_id], axis=1).mean())
+    def shift_px(self, marker_id: int, corners: np.ndarray) -> float | None:
+        """How far (mean corner distance) a corner marker is from where it has been seen."""
+        mean = self._mean.get(marker_id)
+        if mean is None:
+            return None
+        return float(np.linalg.norm(np.asarray(corners).reshape(4, 2) - mean, axis=1).mean())

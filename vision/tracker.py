@@ -80,6 +80,9 @@ class PoseFilter:
 
     def update(self, pose: Pose, t_s: float) -> Pose:
         """Fold in a measured pose taken at ``t_s``; returns the new estimate."""
+        if self.alpha == 1.0:
+            self.pose = pose
+            return pose
         z = np.array([pose.x_mm, pose.y_mm, pose.theta_rad])
         dt = t_s - self._t_s
         if self._state is None or not 0.0 < dt <= self.max_gap_s:
@@ -115,7 +118,7 @@ class Tracker:
         *,
         smoothing: float = 0.0,
         roi_tracking: bool = True,
-        full_frame_every: int = 15,
+        full_frame_every: int = 30,
     ) -> None:
         self.layout = layout or MarkerLayout()
         self.intrinsics = intrinsics
@@ -126,10 +129,15 @@ class Tracker:
         params = cv2.aruco.DetectorParameters()
         params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_CONTOUR
         self._detector = cv2.aruco.ArucoDetector(aruco_dictionary(self.layout), params)
+        self._roi_params = params
+        self._roi_detector = cv2.aruco.ArucoDetector(aruco_dictionary(self.layout), params)
+        self._min_perimeter_rate = params.minMarkerPerimeterRate
         self.detections = Detections()
         self._since_full = 0
         self._robot_px: deque[np.ndarray] = deque(maxlen=2)
         self._target_px: np.ndarray | None = None
+        self._corner_px: dict[int, np.ndarray] = {}
+        self._frames = 0
 
     @property
     def mapping(self) -> FloorMapping | None:
@@ -147,6 +155,7 @@ class Tracker:
         self._filter.reset()
         self._robot_px.clear()
         self._target_px = None
+        self._corner_px.clear()
         self.detections = Detections()
 
     def observe(self, source: FrameSource) -> Observation:
@@ -164,43 +173,55 @@ class Tracker:
         if image is None or getattr(image, "size", 0) == 0:
             self.detections = Detections()
             return Observation(t_s, None, None, TrackingStatus.NO_FRAME, "empty frame", index)
-        grey = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
-        size = (grey.shape[1], grey.shape[0])
+        size = (image.shape[1], image.shape[0])
         if self.intrinsics is not None and self.intrinsics.size != size:
             self.detections = Detections()
             w, h = self.intrinsics.size
             detail = f"intrinsics are for {w}x{h} images, the frame is {size[0]}x{size[1]}"
             return Observation(t_s, None, None, TrackingStatus.NO_CALIBRATION, detail, index)
-        self.detections = self._refined(grey, self._detect(grey))
+        self.detections = self._refined(image, self._detect(image))
         return self._observe(t_s, index, size)
 
     # ------------------------------------------------------------ detection
 
-    def _detect(self, grey: np.ndarray) -> Detections:
-        """Search the regions around last frame's markers; the whole frame if one is missing."""
-        rois = self._rois(grey.shape) if self._tracking() else None
-        if rois is not None:
-            found = self._detect_in(grey, rois)
-            floor_ids = {self.layout.target_id, *self.layout.corner_ids}
-            expected = {self.layout.robot_id, *(floor_ids & set(self.detections.ids))}
-            if expected <= set(found.ids):
+    def _detect(self, image: np.ndarray) -> Detections:
+        """Search the regions around the markers' last positions; the whole frame when one of
+        them is not found there or a corner marker has moved (a bumped camera)."""
+        self._frames += 1
+        if self._tracking():
+            rois, expected = self._rois(image.shape)
+            found = self._detect_in(image, rois)
+            if expected <= set(found.ids) and not self._corner_moved(found):
                 self._since_full += 1
                 return found
         self._since_full = 0
-        return self._detect_in(grey, None)
+        return self._detect_in(image, None)
 
-    def _refined(self, grey: np.ndarray, det: Detections) -> Detections:
+    def _corner_moved(self, found: Detections) -> bool:
+        tol = self.calibrator.move_tol_px
+        for i, c in zip(found.ids, found.corners, strict=True):
+            shift = self.calibrator.shift_px(i, c)
+            if shift is not None and shift > tol:
+                return True
+        return False
+
+    def _refined(self, image: np.ndarray, det: Detections) -> Detections:
         """Floor markers' corners by cornerSubPix (consistent across a big marker); the robot's
         keep the contour-line fit, which gives the steadier heading."""
         corners = list(det.corners)
+        h, w = image.shape[:2]
         for k, (i, c) in enumerate(zip(det.ids, det.corners, strict=True)):
             if i == self.layout.robot_id:
                 continue
-            module_px = float(np.linalg.norm(c - np.roll(c, 1, axis=0), axis=1).mean()) / 6
+            module_px = float(np.abs(np.diff(c[:, 0])).max() + np.abs(np.diff(c[:, 1])).max()) / 8
             win = int(np.clip(round(0.3 * module_px), 2, 5))
-            pts = c.astype(np.float32).reshape(-1, 1, 2)
+            x0, y0 = (np.floor(c.min(axis=0)) - win - 2).astype(int).clip(0)
+            x1, y1 = np.ceil(c.max(axis=0)).astype(int) + win + 3
+            patch = image[y0 : min(y1, h), x0 : min(x1, w)]
+            grey = patch if patch.ndim == 2 else cv2.cvtColor(patch, cv2.COLOR_BGR2GRAY)
+            pts = (c - (x0, y0)).astype(np.float32).reshape(-1, 1, 2)
             cv2.cornerSubPix(grey, pts, (win, win), (-1, -1), _SUBPIX_CRITERIA)
-            corners[k] = pts.reshape(4, 2).astype(np.float64)
+            corners[k] = pts.reshape(4, 2).astype(np.float64) + np.array([x0, y0])
         return Detections(det.ids, tuple(corners), det.rois, det.full_frame)
 
     def _tracking(self) -> bool:
@@ -211,44 +232,54 @@ class Tracker:
             and self._since_full + 1 < self.full_frame_every
         )
 
-    def _detect_in(self, grey: np.ndarray, rois: list[Roi] | None) -> Detections:
+    def _detect_in(self, image: np.ndarray, rois: list[Roi] | None) -> Detections:
         if rois is None:
-            corners, ids, _ = self._detector.detectMarkers(grey)
+            corners, ids, _ = self._detector.detectMarkers(image)
             return _detections(corners, ids, (0, 0), (), True)
         all_corners: list[np.ndarray] = []
         all_ids: list[int] = []
+        full_side = max(image.shape[:2])
         for x0, y0, x1, y1 in rois:
-            corners, ids, _ = self._detector.detectMarkers(grey[y0:y1, x0:x1])
+            # the same smallest marker as in the whole frame, else noise blobs become candidates
+            rate = self._min_perimeter_rate * full_side / max(x1 - x0, y1 - y0)
+            self._roi_params.minMarkerPerimeterRate = min(rate, 1.0)
+            self._roi_detector.setDetectorParameters(self._roi_params)
+            corners, ids, _ = self._roi_detector.detectMarkers(image[y0:y1, x0:x1])
             found = _detections(corners, ids, (x0, y0), (), False)
             all_corners.extend(found.corners)
             all_ids.extend(found.ids)
         ids, corners = _dedupe(all_ids, all_corners)
         return Detections(ids, corners, tuple(rois), False)
 
-    def _rois(self, shape: tuple[int, ...]) -> list[Roi]:
+    def _rois(self, shape: tuple[int, ...]) -> tuple[list[Roi], set[int]]:
+        """Regions to search, and the markers that must turn up in them: the robot (where its
+        motion takes it), the target, and one corner marker per frame in turn."""
         h, w = shape[:2]
         last = self._robot_px[-1]
         side = float(np.linalg.norm(last[0] - last[2]))
         centre = last.mean(axis=0)
         motion = centre - self._robot_px[0].mean(axis=0) if len(self._robot_px) == 2 else 0.0
         rois = [_box(centre + motion, 1.5 * side + float(np.linalg.norm(motion)), w, h)]
+        expected = {self.layout.robot_id}
+        floor = []
         if self._target_px is not None:
-            t_side = float(np.linalg.norm(self._target_px[0] - self._target_px[2]))
-            rois.append(_box(self._target_px.mean(axis=0), 1.2 * t_side, w, h))
-        mapping = self.mapping
-        if mapping is not None:
-            s = 1.4 * self.layout.corner_side_mm
-            for p in self.layout.corner_positions().values():
-                square = np.array([[p.x_mm - s, p.y_mm - s], [p.x_mm + s, p.y_mm + s]])
-                px = mapping.floor_to_image(square)
-                rois.append(_box(px.mean(axis=0), float(np.abs(px[1] - px[0]).max()) / 2, w, h))
-        return [r for r in rois if r[2] - r[0] > 8 and r[3] - r[1] > 8]
+            floor.append((self.layout.target_id, self._target_px))
+        if self._corner_px:
+            ids = sorted(self._corner_px)
+            turn = ids[self._frames % len(ids)]
+            floor.append((turn, self._corner_px[turn]))
+        for marker_id, px in floor:
+            extent = float(np.abs(px.max(axis=0) - px.min(axis=0)).max())
+            rois.append(_box(px.mean(axis=0), 1.2 * extent, w, h))
+            expected.add(marker_id)
+        return rois, expected
 
     # ------------------------------------------------------------ geometry
 
     def _observe(self, t_s: float, index: int, size: tuple[int, int]) -> Observation:
         det = self.detections
         corners = {i: det.of(i)[0] for i in self.layout.corner_ids if det.of(i)}
+        self._corner_px.update(corners)
         mapping = self.calibrator.update(corners, size)
         notes = ["camera moved: floor mapping refitted"] if self.calibrator.moved else []
         robots = det.of(self.layout.robot_id)

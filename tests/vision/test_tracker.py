@@ -123,6 +123,7 @@ def test_bumped_camera_refits_the_floor_mapping():
     pose = Pose(620.0, 410.0, 0.8)
     for i in range(5):
         assert tracker.track(frame(cam.render(pose, None), i)).ok
+    assert not tracker.detections.full_frame  # tracking mode: only small regions searched
     stale = tracker.mapping
     cam.bump(dx_mm=12.0, dy_mm=-8.0, dyaw_deg=1.5)
     image = cam.render(pose, None)
@@ -204,7 +205,7 @@ def test_tracking_mode_searches_small_regions_and_agrees_with_detection():
     poses = drive(40)
     roi = Tracker(LAYOUT, intrinsics_of(cam))
     full = Tracker(LAYOUT, intrinsics_of(cam), roi_tracking=False)
-    roi_frames = 0
+    roi_frames, corners_checked = 0, []
     for i, p in enumerate(poses):
         image = cam.render(p, Point(700.0, 500.0))
         a, b = roi.track(frame(image, i)), full.track(frame(image, i))
@@ -214,9 +215,13 @@ def test_tracking_mode_searches_small_regions_and_agrees_with_detection():
         if not det.full_frame:
             roi_frames += 1
             area = sum((x1 - x0) * (y1 - y0) for x0, y0, x1, y1 in det.rois)
-            assert area < 0.25 * image.shape[0] * image.shape[1]
-            assert set(det.ids) >= {LAYOUT.robot_id, *LAYOUT.corner_ids}
+            assert area < 0.1 * image.shape[0] * image.shape[1]
+            assert {LAYOUT.robot_id, LAYOUT.target_id} <= set(det.ids)
+            corners = set(det.ids) & set(LAYOUT.corner_ids)
+            assert len(corners) == 1  # one corner marker a frame, in turn, watches the camera
+            corners_checked.append(corners.pop())
     assert roi_frames >= 30
+    assert set(corners_checked[:4]) == set(LAYOUT.corner_ids)
     # a robot that jumps out of its search region is found again by the full-frame fallback
     jumped = Pose(800.0, 600.0, -2.0)
     obs = roi.track(frame(cam.render(jumped, None), 99))
