@@ -17,6 +17,7 @@ import cv2
 import numpy as np
 
 from khepera_hil.robot import (
+    Frame,
     FrameDropped,
     FrameSource,
     Observation,
@@ -126,12 +127,11 @@ class Tracker:
         self.full_frame_every = max(1, full_frame_every)
         self.calibrator = FloorCalibrator(self.layout, intrinsics)
         self._filter = PoseFilter(smoothing)
-        params = cv2.aruco.DetectorParameters()
-        params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_CONTOUR
-        self._detector = cv2.aruco.ArucoDetector(aruco_dictionary(self.layout), params)
-        self._roi_params = params
-        self._roi_detector = cv2.aruco.ArucoDetector(aruco_dictionary(self.layout), params)
-        self._min_perimeter_rate = params.minMarkerPerimeterRate
+        dictionary = aruco_dictionary(self.layout)
+        self._detector = cv2.aruco.ArucoDetector(dictionary, _detector_params())
+        self._roi_params = _detector_params()
+        self._roi_detector = cv2.aruco.ArucoDetector(dictionary, self._roi_params)
+        self._min_perimeter_rate = self._roi_params.minMarkerPerimeterRate
         self.detections = Detections()
         self._since_full = 0
         self._robot_px: deque[np.ndarray] = deque(maxlen=2)
@@ -166,9 +166,9 @@ class Tracker:
             return Observation(math.nan, None, None, TrackingStatus.NO_FRAME, str(e))
         return self.track(frame)
 
-    def track(self, frame) -> Observation:  # frame: khepera_hil.robot.Frame
+    def track(self, frame: Frame) -> Observation:
         """Find the robot and the target in one frame."""
-        image = getattr(frame, "image", None)
+        image = frame.image
         t_s, index = float(frame.t_s), int(frame.index)
         if image is None or getattr(image, "size", 0) == 0:
             self.detections = Detections()
@@ -279,6 +279,8 @@ class Tracker:
     def _observe(self, t_s: float, index: int, size: tuple[int, int]) -> Observation:
         det = self.detections
         corners = {i: det.of(i)[0] for i in self.layout.corner_ids if det.of(i)}
+        if det.full_frame:  # forget corner markers no longer in view (covered, say)
+            self._corner_px.clear()
         self._corner_px.update(corners)
         mapping = self.calibrator.update(corners, size)
         notes = ["camera moved: floor mapping refitted"] if self.calibrator.moved else []
@@ -325,6 +327,13 @@ class Tracker:
         index: int,
     ) -> Observation:
         return Observation(t_s, pose, target, status, "; ".join(notes), index)
+
+
+def _detector_params() -> cv2.aruco.DetectorParameters:
+    """OpenCV's defaults, with corners refined by fitting lines to the marker's edges."""
+    params = cv2.aruco.DetectorParameters()
+    params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_CONTOUR
+    return params
 
 
 def _detections(

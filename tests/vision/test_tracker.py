@@ -288,3 +288,19 @@ def test_filter_wraps_heading_and_restarts_after_a_gap():
     assert s == Pose(50, 50, 0.0)
     with pytest.raises(ValueError, match="smoothing"):
         PoseFilter(1.0)
+
+
+def test_a_corner_marker_covered_while_tracking_costs_one_full_frame():
+    cam = camera()
+    tracker = Tracker(LAYOUT, intrinsics_of(cam))
+    poses = drive(24)
+    full_frames = 0
+    for i, p in enumerate(poses):
+        image = cam.render(p, None)
+        if i >= 8:
+            cover(image, cam, LAYOUT.corner_positions()[LAYOUT.corner_ids[0]], 45.0)
+        obs = tracker.track(frame(image, i))
+        assert obs.ok
+        full_frames += i >= 8 and tracker.detections.full_frame
+    assert full_frames <= 2
+    assert tracker.mapping.marker_ids == LAYOUT.corner_ids  # its average is still trusted
