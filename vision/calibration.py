@@ -288,8 +288,10 @@ class FloorMapping:
 
     ``rvec``/``tvec`` take floor millimetres to the camera frame of ``intrinsics``. Fitted
     without intrinsics, ``intrinsics`` are an assumed distortion-free pinhole (principal point
-    at the image centre, focal length estimated from the view) and ``approximate`` is True: the
-    floor plane is still mapped by the fitted homography, but heights are only roughly right.
+    at the image centre, focal length estimated from the view) and ``approximate`` is True:
+    points are mapped through that assumed camera, so the parallax correction for raised points
+    is only roughly right and lens distortion is ignored. ``homography`` maps the (undistorted)
+    pixels to the floor plane directly; ``rms_px`` is the corner markers' fit residual.
     """
 
     homography: np.ndarray
