@@ -21,6 +21,7 @@ in the data's own units. Pure NumPy; imports nothing from the project.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import sys
@@ -208,17 +209,16 @@ class ExtendedKohonenMap:
                 f"{rows}x{cols} map needs {ekm.size} neurons, got {len(fan_in)} fan-in "
                 f"and {len(fan_out)} fan-out rows"
             )
-        for name, value, default in (
-            ("_in_scale", in_scale, 1.0),
-            ("_out_scale", out_scale, 1.0),
-            ("_in_offset", in_offset, 0.0),
-            ("_out_offset", out_offset, 0.0),
+        for name, value, default, dim in (
+            ("in_scale", in_scale, 1.0, ekm.in_dim),
+            ("out_scale", out_scale, 1.0, ekm.out_dim),
+            ("in_offset", in_offset, 0.0, ekm.in_dim),
+            ("out_offset", out_offset, 0.0, ekm.out_dim),
         ):
-            dim = ekm.in_dim if "_in" in name else ekm.out_dim
             array = np.broadcast_to(np.asarray(default if value is None else value, float), (dim,))
-            if "scale" in name and np.any(array <= 0):
-                raise ValueError(f"{name[1:]} must be > 0, got {array}")
-            setattr(ekm, name, array.copy())
+            if name.endswith("scale") and np.any(array <= 0):
+                raise ValueError(f"{name} must be > 0, got {array}")
+            setattr(ekm, f"_{name}", array.copy())
         ekm._fan_in, ekm._fan_out = ekm._norm_in(fan_in), ekm._norm_out(fan_out)
         ekm.fitted = True
         return ekm
@@ -552,7 +552,10 @@ class ExtendedKohonenMap:
         }
 
     def save(self, path: str | os.PathLike[str]) -> Path:
-        """Write the map to ``path`` (.npz, weights in data units + JSON metadata), atomically."""
+        """Write the map to ``path`` (.npz, weights in data units + JSON metadata), atomically.
+
+        Missing parent folders are created; ModelFileError if the file cannot be written.
+        """
         self._require_fitted()
         path = Path(path)
         tmp = path.with_name(path.name + ".tmp")
@@ -562,9 +565,15 @@ class ExtendedKohonenMap:
             **self.scales,
             "metadata": np.array(json.dumps(self.metadata())),
         }
-        with open(tmp, "wb") as f:
-            np.savez(f, **arrays)
-        os.replace(tmp, path)
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            with open(tmp, "wb") as f:
+                np.savez(f, **arrays)
+            os.replace(tmp, path)
+        except OSError as e:
+            with contextlib.suppress(OSError):
+                tmp.unlink(missing_ok=True)
+            raise ModelFileError(f"{path}: cannot write model file ({e.strerror or e})") from e
         return path
 
     @classmethod
@@ -579,7 +588,8 @@ class ExtendedKohonenMap:
         except FileNotFoundError as e:
             raise ModelFileError(f"{path}: no such model file") from e
         except KeyError as e:
-            raise ModelFileError(f"{path}: not an EKM model (missing {e})") from e
+            missing = [n for n in (*_ARRAYS, "metadata") if n not in _npz_names(path)]
+            raise ModelFileError(f"{path}: not an EKM model (no {', '.join(missing)})") from e
         except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
             raise ModelFileError(f"{path}: corrupt or truncated model file ({e})") from e
         return cls._from_contents(path, contents)
@@ -689,6 +699,12 @@ def _names(
     if len(names) != dim:
         raise ValueError(f"{what} has {len(names)} entries, expected {dim}")
     return names
+
+
+def _npz_names(path: Path) -> set[str]:
+    """The array names in an .npz archive."""
+    with zipfile.ZipFile(path) as z:
+        return {name.removesuffix(".npy") for name in z.namelist()}
 
 
 def _safe_std(a: np.ndarray) -> np.ndarray:

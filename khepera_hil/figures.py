@@ -42,14 +42,10 @@ def plot_map(
     fig, (left, right) = plt.subplots(1, 2, figsize=(12, 5.6))
     try:
         _draw_grid(left, fan_in, edges)
-        theta, delta = fan_out[:, 0], fan_out[:, 1]
-        scale = _arrow_scale(fan_in, edges, delta)
-        u, v = -np.sin(theta) * delta * scale, np.cos(theta) * delta * scale
+        origins, vectors = fan_out_arrows(ekm)
         left.quiver(
-            fan_in[:, 0],
-            fan_in[:, 1],
-            u,
-            v,
+            *origins.T,
+            *vectors.T,
             angles="xy",
             scale_units="xy",
             scale=1.0,
@@ -57,7 +53,7 @@ def plot_map(
             width=0.004,
             zorder=3,
         )
-        left.update_datalim(fan_in + np.stack([u, v], axis=1))
+        left.update_datalim(origins + vectors)
         left.autoscale_view()
         left.set_xlabel(ekm.input_names[0])
         left.set_ylabel(ekm.input_names[1])
@@ -73,10 +69,23 @@ def plot_map(
         fig.suptitle(title or f"Extended Kohonen Map {ekm.rows} x {ekm.cols}")
         fig.tight_layout()
         path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
         fig.savefig(path, dpi=dpi)
     finally:
         plt.close(fig)
     return path
+
+
+def fan_out_arrows(ekm: ExtendedKohonenMap) -> tuple[np.ndarray, np.ndarray]:
+    """Figure 4's arrows: (n, 2) origins at the fan-in, (n, 2) vectors of the fan-out.
+
+    Length proportional to ``delta`` (the longest spans ~0.8 of a grid cell), direction
+    ``theta`` from straight up, counter-clockwise positive; the plane's y axis points up.
+    """
+    fan_in, fan_out = ekm.fan_in, ekm.fan_out
+    theta, delta = fan_out[:, 0], fan_out[:, 1]
+    length = delta * _arrow_scale(fan_in, ekm.grid_edges(), delta)
+    return fan_in, np.stack([-np.sin(theta) * length, np.cos(theta) * length], axis=1)
 
 
 def _draw_grid(ax: Axes, points: np.ndarray, edges: np.ndarray) -> None:

@@ -420,3 +420,19 @@ def test_other_dimensions_work_too(init, in_dim):
     bound = 0.2 if in_dim == 1 else 0.8  # 25 neurons quantise a cube coarsely
     assert np.all(ekm.forward_rmse(X, Y) < bound * Y.std(0))
     assert ekm.backward(Y[:4]).shape == (4, in_dim)
+
+
+def test_save_makes_folders_and_an_unwritable_path_is_a_model_file_error(trained, tmp_path):
+    ekm, _, _ = trained
+    nested = ekm.save(tmp_path / "models" / "a" / "m.npz")
+    assert ExtendedKohonenMap.load(nested).metadata() == ekm.metadata()
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    with pytest.raises(ModelFileError, match=r"file/m\.npz: cannot write"):
+        ekm.save(blocker / "m.npz")
+
+
+def test_a_foreign_npz_names_the_missing_arrays(tmp_path):
+    np.savez(tmp_path / "other.npz", weights=np.zeros(3))
+    with pytest.raises(ModelFileError, match=r"EKM model \(no fan_in, fan_out, .*metadata\)"):
+        ExtendedKohonenMap.load(tmp_path / "other.npz")

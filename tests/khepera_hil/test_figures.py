@@ -2,23 +2,18 @@
 
 from __future__ import annotations
 
-import argparse
-
 import numpy as np
 import pytest
+from command_runner import run_command
 from PIL import Image
 
 from khepera_hil.commands import plot_model
 from khepera_hil.ekm import ExtendedKohonenMap, ModelFileError
-from khepera_hil.figures import plot_map
+from khepera_hil.figures import fan_out_arrows, plot_map
 
 
 def main(argv: list[str]) -> int:
-    """Parse and run like ``khepera-hil``, with only this command registered."""
-    parser = argparse.ArgumentParser(prog="khepera-hil")
-    plot_model.register(parser.add_subparsers(dest="command"))
-    args = parser.parse_args(argv)
-    return args.func(args)
+    return run_command(plot_model, argv)
 
 
 @pytest.fixture(scope="module")
@@ -73,3 +68,14 @@ def test_plot_model_command_reports_a_bad_model(tmp_path):
     with pytest.raises(ModelFileError, match=r"bad\.npz: corrupt"):
         main(["plot-model", str(bad), "--out", str(tmp_path / "f.png")])
     assert not (tmp_path / "f.png").exists()
+
+
+def test_arrows_point_along_theta_from_up_with_length_proportional_to_delta():
+    fan_in = [[0.0, 0.0], [1.0, 0.0], [2.0, 0.0], [3.0, 0.0]]
+    fan_out = [[0.0, 10.0], [np.pi / 2, 20.0], [-np.pi / 2, 20.0], [np.pi, 5.0]]
+    ekm = ExtendedKohonenMap.from_weights(1, 4, fan_in, fan_out)
+    origins, vectors = fan_out_arrows(ekm)
+    np.testing.assert_array_equal(origins, fan_in)
+    unit = vectors / np.hypot(*vectors.T)[:, None]
+    np.testing.assert_allclose(unit, [[0, 1], [-1, 0], [1, 0], [0, -1]], atol=1e-12)  # CCW = left
+    np.testing.assert_allclose(np.hypot(*vectors.T), [0.4, 0.8, 0.8, 0.2])  # cell 1, longest 0.8
