@@ -86,6 +86,8 @@ class ExperimentConfig:
     speed_noise: float = SPEED_NOISE
     workers: int = 1
     transport: str = "inprocess"
+    record_dir: Path | None = None
+    """Where each run's rerun recording goes (``<dir>/<run>.rrd``); None records nothing."""
 
 
 @dataclass
@@ -147,10 +149,17 @@ def make_pairs(n: int, seed: int, arena_mm: tuple[float, float]) -> list[tuple[P
     return pairs
 
 
-def emulated(world_config, config: ExperimentConfig, *, recorder=None):
-    """The built-in emulator with the synthetic camera and the tracker in the loop."""
+def emulated(world_config, config: ExperimentConfig, *, name: str = "experiment", recorder=None):
+    """The built-in emulator with the synthetic camera and the tracker in the loop.
+
+    With ``config.record_dir`` set, the run is recorded to ``<record_dir>/<name>.rrd``.
+    """
     from khepera_hil.connect import emulated_rig
+    from khepera_hil.recording import Recorder
     from sim.camera import CameraConfig
+
+    if recorder is None and config.record_dir is not None:
+        recorder = Recorder.open(name, path=Path(config.record_dir) / f"{name}.rrd")
 
     w, h = config.camera_px
     camera = CameraConfig(width_px=w, height_px=h, seed=config.seed)
@@ -173,7 +182,8 @@ def collect_and_train(out_dir: Path, config: ExperimentConfig, progress: Progres
     world = fig6_world(config.seed, config.speed_noise)
     t0 = time.perf_counter()
     report = _every_tenth(progress, "collected")
-    with emulated(world, config) as rig, DatasetWriter(data, overwrite=True) as writer:
+    rig = emulated(world, config, name="collect")
+    with rig, DatasetWriter(data, overwrite=True) as writer:
         arena = (world.arena_w_mm, world.arena_h_mm)
         stats = collect(
             rig,
@@ -229,7 +239,9 @@ def run_condition(
     )
     runs = []
     t0 = time.perf_counter()
-    with emulated(world, config) as rig:
+    with emulated(world, config, name=f"fig6-{name}") as rig:
+        if condition.steering == "ekm":
+            rig.recorder.log_ekm_map(ekm)
         for start, target in pairs:
             runs.append(_drive_pair(rig, steering, goto_config, start, target))
     if progress:
@@ -538,11 +550,13 @@ def run_fig7(
     follow = FollowConfig(delta_mm=delta_mm, max_steps=max_steps, avoid_proximity=avoid_proximity)
     world = fig7_world(c.seed, c.speed_noise)
     begin = shadowed_starts(world, starts, c.seed)
-    shadowed, paths = _shadowed_runs(world, ekm, follow, begin, c)
+    shadowed, paths = _shadowed_runs(world, ekm, follow, begin, c, "fig7-obstacles")
     moving, moving_path = _moving_lamp(ekm, follow, c)
     result = {"obstacles": shadowed, "moving_lamp": moving}
     if avoid_proximity:
-        plain, _ = _shadowed_runs(world, ekm, replace(follow, avoid_proximity=0), begin, c)
+        plain, _ = _shadowed_runs(
+            world, ekm, replace(follow, avoid_proximity=0), begin, c, "fig7-obstacles-no-avoid"
+        )
         result["obstacles_without_avoidance"] = plain
     result.update({"delta_mm": delta_mm, "avoid_proximity": avoid_proximity, "seed": c.seed})
     (out / "fig7.json").write_text(json.dumps(result, indent=2))
@@ -578,10 +592,13 @@ def describe_fig7(result: dict[str, Any], out_dir: Path) -> str:
     )
 
 
-def _shadowed_runs(world, ekm, follow: FollowConfig, starts: list[Pose], c: ExperimentConfig):
+def _shadowed_runs(
+    world, ekm, follow: FollowConfig, starts: list[Pose], c: ExperimentConfig, name: str
+):
     """Light following from each start: share reaching the lamp, steps, collisions; paths."""
     paths, steps, collisions = [], [], []
-    with emulated(world, c) as rig:
+    with emulated(world, c, name=name) as rig:
+        rig.recorder.log_ekm_map(ekm)
         for start in starts:
             path, reached, hits = _follow_from(rig, ekm, follow, start)
             paths.append(path)
@@ -624,7 +641,8 @@ def _moving_lamp(ekm, follow: FollowConfig, c: ExperimentConfig):
     world = fig7_world(c.seed, c.speed_noise, moving=True)
     distances: list[float] = []
     path: list[tuple[Point, Point]] = []
-    with emulated(world, c) as rig:
+    with emulated(world, c, name="fig7-moving-lamp") as rig:
+        rig.recorder.log_ekm_map(ekm)
 
         def on_step(step: int) -> bool:
             p, lamp = rig.world.pose().point, rig.world.lamp_positions()[0]

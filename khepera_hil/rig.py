@@ -57,7 +57,8 @@ class Rig(Robot):
         self._clock = clock
         self._on_close = on_close
         self._closed = False
-        self._step = 0
+        self._step = -1
+        self._episode_base = 0
         driver.add_listener(self.recorder.log_serial)
 
     @property
@@ -65,9 +66,15 @@ class Rig(Robot):
         return self._clock
 
     def mark_step(self, step: int) -> None:
-        """Start control step ``step`` on the recording's timelines; log the true pose if known."""
-        self._step = step
-        self.recorder.set_step(step, self._clock.now())
+        """Start control step ``step`` on the recording's timelines; log the true pose if known.
+
+        A controller that starts again from step 0 (the next trial on the same robot) carries on
+        the recording's ``step`` timeline instead of writing over the previous trial.
+        """
+        if step == 0 and self._step >= 0:
+            self._episode_base = self._step + 1
+        self._step = self._episode_base + step
+        self.recorder.set_step(self._step, self._clock.now())
         if self.world is not None:
             self.recorder.log_pose("truth", self.world.pose())
 
