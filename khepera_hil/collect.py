@@ -3,7 +3,8 @@
 Each example picks a wheel-speed pair uniformly from the allowed integers, applies it for
 ``dt``, and measures from two camera observations the heading change ``theta`` and the chord
 ``delta`` travelled by the axle mid-point. Near a wall the robot turns toward the arena's centre
-and drives back; those moves are not examples. Each row is appended and flushed as soon as it
+and drives back, and in front of an obstacle (proximity) it reverses; those moves are not
+examples. Each row is appended and flushed as soon as it
 is measured, so an interrupted run loses nothing and ``resume`` continues it.
 """
 
@@ -47,6 +48,7 @@ class CollectConfig:
     max_lost: int = 20
     recovery_dt_s: float = 0.5
     recovery_steps: int = 80
+    obstacle_proximity: int = 800
 
     def __post_init__(self) -> None:
         if self.n < 0 or self.dt_s <= 0 or self.margin_mm < 0:
@@ -102,6 +104,10 @@ def collect(
                 before = _sighting(robot, c.max_lost, stats)
             if _near_wall(before.robot, c):
                 before = _recover(robot, c, stats)
+                continue
+            if c.obstacle_proximity and _blocked(robot, c.obstacle_proximity):
+                _back_off(robot, c, stats)
+                before = None
                 continue
             left, right = (int(v) for v in rng.integers(c.speeds[0], c.speeds[1] + 1, 2))
             sent = robot.set_speeds(left, right)
@@ -159,6 +165,23 @@ def _sighting(robot: Robot, max_lost: int, stats: CollectStats) -> Observation:
 def _near_wall(pose: Pose, c: CollectConfig) -> bool:
     w, h = c.arena_mm
     return min(pose.x_mm, pose.y_mm, w - pose.x_mm, h - pose.y_mm) < c.margin_mm
+
+
+AHEAD_SENSORS = (1, 2, 3, 4)
+"""Proximity sensors at +-45 and +-10 degrees: what the robot would drive into."""
+
+
+def _blocked(robot: Robot, threshold: int) -> bool:
+    return max(robot.read_proximity()[i] for i in AHEAD_SENSORS) >= threshold
+
+
+def _back_off(robot: Robot, c: CollectConfig, stats: CollectStats) -> None:
+    """Something is right in front (an obstacle, a wall the camera misjudged): reverse a bit."""
+    stats.recoveries += 1
+    robot.set_speeds(-3, -3)
+    robot.clock.sleep(c.recovery_dt_s)
+    robot.set_speeds(0, 0)
+    stats.recovery_steps += 1
 
 
 def _recover(robot: Robot, c: CollectConfig, stats: CollectStats) -> Observation:

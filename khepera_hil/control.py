@@ -188,6 +188,7 @@ class GotoConfig:
     adapt_ok_rad: float = 0.05
     adapt_settle: int = 3
     pivot_mm: float = 26.5
+    pivot_patience: int = 3
 
     def __post_init__(self) -> None:
         parse_mode(self.mode)
@@ -318,7 +319,7 @@ class _GotoLoop:
         self.result = GotoResult("out_of_steps", target=target)
         self.believed: Pose | None = None
         self.last_fix: Pose | None = None
-        self.since_fix = self.lost = 0
+        self.since_fix = self.lost = self.inside = 0
         self.sent = WheelSpeeds(0, 0)
         self.sightings: list[Point] = []
 
@@ -345,8 +346,10 @@ class _GotoLoop:
                 r.reason, r.detail = "wall", "proximity sensors report a wall ahead"
                 return
             theta, delta = 2 * phi if c.heading_rule == "2phi" else phi, rho
-            if c.pivot_mm and _inside_pivot_circle(phi, rho, c.pivot_mm):
-                theta, delta = 0.0, 3 * c.pivot_mm  # drive clear, then turn onto the target
+            inside = bool(c.pivot_mm) and _inside_pivot_circle(phi, rho, c.pivot_mm)
+            self.inside = self.inside + 1 if inside else 0
+            if self.inside > c.pivot_patience:
+                theta, delta = 0.0, 3 * c.pivot_mm  # orbiting: drive clear, then turn back
                 r.guard_steps += 1
             self._drive(step, theta, delta, fix, goal)
 
@@ -423,7 +426,8 @@ def _inside_pivot_circle(phi_rad: float, rho_mm: float, pivot_mm: float) -> bool
     """Whether the target lies inside the circle the robot turns on with one wheel stopped.
 
     With forward-only speeds the sharpest turn pivots on the inner wheel; a target inside that
-    circle is never faced, so the robot would orbit it for ever.
+    circle is never faced, so the robot would orbit it for ever. Passing close by a target puts
+    it there for a step or two, which the next turn resolves, hence the patience.
     """
     x, y = rho_mm * math.cos(phi_rad), rho_mm * math.sin(phi_rad)
     return math.hypot(x, abs(y) - pivot_mm) < pivot_mm

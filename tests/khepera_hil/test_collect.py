@@ -69,3 +69,15 @@ def test_resume_continues_without_losing_or_repeating_rows(tmp_path):
     assert stats.recorded == 100 - done and len(lines) == 101
     assert lines[: len(first)] == first
     assert len(set(lines)) == len(lines)
+
+
+def test_proximity_backs_the_robot_off_walls_the_margin_lets_it_reach(tmp_path):
+    robot = KinematicRobot(seed=8)
+    poses = []
+    sleep = robot.clock.sleep
+    robot.clock.sleep = lambda dt: (sleep(dt), poses.append(robot.true_pose()))
+    with DatasetWriter(tmp_path / "d.csv") as writer:
+        stats = collect(robot, writer, CollectConfig(n=150, margin_mm=0.0, seed=8))
+    assert stats.recorded == 150 and stats.recoveries >= 1
+    touching = [p for p in poses if min(p.x_mm, p.y_mm, 1000 - p.x_mm, 750 - p.y_mm) <= 27.5]
+    assert len(touching) < 0.1 * len(poses)  # it reverses off the wall instead of pushing on
