@@ -65,6 +65,7 @@ CONDITIONS: dict[str, Condition] = {
 BASELINES: dict[str, Condition] = {
     "analytic": Condition("camera", steering="analytic"),
     "camera_2phi": Condition("camera", heading_rule="2phi"),
+    "halved_camera_2phi": Condition("camera", halved=True, heading_rule="2phi"),
 }
 TARGETS: tuple[tuple[str, str, str, float], ...] = (
     ("conditions", "camera", "success_15mm", 0.97),
@@ -362,7 +363,9 @@ def _run_all(named, ekm, pairs, config: ExperimentConfig, progress) -> dict[str,
             n: run_condition(n, cond, ekm, pairs, config, progress) for n, cond in named.items()
         }
     spawn = multiprocessing.get_context("spawn")  # no fork under OpenCV's threads
-    with ProcessPoolExecutor(max_workers=config.workers, mp_context=spawn) as pool:
+    with ProcessPoolExecutor(
+        max_workers=config.workers, mp_context=spawn, initializer=_one_opencv_thread
+    ) as pool:
         futures = {
             n: pool.submit(run_condition, n, cond, ekm, pairs, config, None)
             for n, cond in named.items()
@@ -377,6 +380,13 @@ def _run_all(named, ekm, pairs, config: ExperimentConfig, progress) -> dict[str,
                     f"median {m['median_steps']:g} steps, path ratio {m['path_ratio']:.3f}"
                 )
         return out
+
+
+def _one_opencv_thread() -> None:
+    """Worker processes already share the cores; OpenCV's own threads only contend."""
+    import cv2
+
+    cv2.setNumThreads(1)
 
 
 def check_targets(result: dict[str, Any]) -> list[dict[str, Any]]:
