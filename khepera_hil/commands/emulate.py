@@ -7,6 +7,8 @@ import signal
 import sys
 import threading
 
+from khepera_hil.commands.probe import BAUD_RATES
+
 DESCRIPTION = (
     "Start the built-in emulator on a pseudo-terminal and print its path (alone, on the first "
     "line of stdout). Point the driver or `khepera-hil probe --port PATH` at it. Serves until "
@@ -22,6 +24,7 @@ def register(subparsers) -> None:
         "--baud",
         type=int,
         default=None,
+        choices=BAUD_RATES,
         help="pace the line at this baud rate (8N2, 11 bits a character); default: no pacing",
     )
     p.add_argument(
@@ -35,8 +38,9 @@ def register(subparsers) -> None:
         metavar="SPEC",
         default="",
         help=(
-            "fault injection, e.g. drop=0.05,garbage=0.02,late=0.02,split=0.1,"
-            "merge=0.05,reset=0.01,corrupt=0.02,seed=1 (also late_s, split_gap_s)"
+            "fault injection: probability per reply of each kind (drop, garbage, late, split, "
+            "merge, reset, corrupt), their parameters (late_s, split_gap_s, garbage_max) and "
+            "seed, e.g. drop=0.05,garbage=0.02,late=0.02,seed=1"
         ),
     )
     p.add_argument(
@@ -77,8 +81,6 @@ def run(args: argparse.Namespace) -> int:
     from sim.world import World, load_world
 
     parser: argparse.ArgumentParser = args.parser
-    if args.baud is not None and args.baud <= 0:
-        parser.error(f"--baud must be positive, got {args.baud}")
     if args.time_scale <= 0:
         parser.error(f"--time-scale must be positive, got {args.time_scale}")
     if args.firmware_delay < 0:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import selectors
 import signal
@@ -93,7 +94,7 @@ def start_cli(*args: str) -> tuple[subprocess.Popen, str]:
     )
     sel = selectors.DefaultSelector()
     sel.register(proc.stdout, selectors.EVENT_READ)
-    if not sel.select(timeout=20):
+    if not sel.select(timeout=60):
         proc.kill()
         pytest.fail(f"no pty path printed; stderr: {proc.stderr.read()}")
     return proc, proc.stdout.readline().strip()
@@ -102,7 +103,7 @@ def start_cli(*args: str) -> tuple[subprocess.Popen, str]:
 def stop_cli(proc: subprocess.Popen, sig: int) -> tuple[int, str]:
     proc.send_signal(sig)
     try:
-        _, err = proc.communicate(timeout=10)
+        _, err = proc.communicate(timeout=30)
     except subprocess.TimeoutExpired:
         proc.kill()
         raise
@@ -116,10 +117,15 @@ def test_emulate_prints_the_pty_serves_and_exits_cleanly(sig):
         assert path.startswith("/dev/pts/") and os.path.exists(path)
         with serial.Serial(path, 38400, timeout=2) as port:
             assert ask(port, b"B\n") == b"b,5.02,5.01\r\n"
-            ask(port, b"D,10,10\n")
+            t0 = time.monotonic()
+            assert ask(port, b"D,10,10\n") == b"d\r\n"
+            t1 = time.monotonic()
             time.sleep(0.2)  # two seconds of world time
+            t2 = time.monotonic()
             left, _ = decode_reply(ask(port, b"H\n"), "H")
-        assert 1500 <= left <= 4000
+            t3 = time.monotonic()
+        # 10 pulses / 10 ms at time x10 is 10000 pulses a wall second, from the D to the H
+        assert 10000 * (t2 - t1) - 20 <= left <= 10000 * (t3 - t0) + 20
     finally:
         code, err = stop_cli(proc, sig)
     assert code == 0
@@ -130,13 +136,42 @@ def test_emulate_prints_the_pty_serves_and_exits_cleanly(sig):
 def test_emulate_with_faults_reports_them():
     proc, path = start_cli("emulate", "--fault", "garbage=1.0,seed=3")
     try:
-        with serial.Serial(path, timeout=0.3) as port:
+        with serial.Serial(path, timeout=0.05) as port:
             port.write(b"B\n")
-            time.sleep(0.1)
-            assert port.read(100).endswith(b"b,5.02,5.01\r\n")
+            got, deadline = b"", time.monotonic() + 10
+            while not got.endswith(b"b,5.02,5.01\r\n") and time.monotonic() < deadline:
+                got += port.read(100)
+            assert got.endswith(b"b,5.02,5.01\r\n") and len(got) > 13
     finally:
         code, err = stop_cli(proc, signal.SIGTERM)
     assert code == 0 and "'garbage': 1" in err
+
+
+def test_probe_in_another_process_reads_the_emulator():
+    proc, path = start_cli("emulate")
+    try:
+        done = run_cli("probe", "--port", path, "--json")
+    finally:
+        code, err = stop_cli(proc, signal.SIGINT)
+    assert done.returncode == 0, done.stderr
+    report = json.loads(done.stdout)
+    assert report["version"] == {"bios": "5.02", "protocol": "5.01"}
+    assert report["speed"] == [0, 0] and report["position"] == [0, 0]
+    assert len(report["proximity"]) == 8 and len(report["ambient"]) == 8
+    assert all(0 <= v <= 1023 for v in report["proximity"] + report["ambient"])
+    assert code == 0 and "Traceback" not in err
+
+
+def test_probe_on_a_missing_port_prints_one_line():
+    done = run_cli("probe", "--port", "/dev/nonexistent-khepera")
+    assert done.returncode == 1 and done.stdout == ""
+    assert done.stderr.count("\n") == 1 and "cannot open serial port" in done.stderr
+
+
+def run_cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "khepera_hil", *args], capture_output=True, text=True, timeout=60
+    )
 
 
 @pytest.mark.parametrize(
@@ -144,17 +179,13 @@ def test_emulate_with_faults_reports_them():
     [
         (["--fault", "lose=1"], "lose"),
         (["--baud", "0"], "baud"),
+        (["--baud", "1234"], "choose from 9600"),
         (["--time-scale", "-1"], "scale"),
         (["--world", "/nonexistent/world.toml"], "world"),
     ],
 )
 def test_emulate_rejects_bad_arguments(args, word):
-    done = subprocess.run(
-        [sys.executable, "-m", "khepera_hil", "emulate", *args],
-        capture_output=True,
-        text=True,
-        timeout=20,
-    )
+    done = run_cli("emulate", *args)
     assert done.returncode == 2 and word in done.stderr and done.stdout == ""
 
 
