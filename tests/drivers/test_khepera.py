@@ -525,7 +525,9 @@ def test_a_stop_is_sent_even_while_another_thread_holds_the_line(peer, monkeypat
     with fast(peer.path, timeout_margin_s=1.0) as k:
         busy = threading.Thread(target=k.read_speed)  # holds the lock for about 0.5 s
         busy.start()
-        time.sleep(0.05)
+        deadline = time.monotonic() + 5.0
+        while "E" not in peer.commands and time.monotonic() < deadline:
+            time.sleep(0.005)  # until the busy thread is inside its transaction
         k._emergency_stop()
         sent_while_busy = busy.is_alive()
         busy.join()

@@ -132,7 +132,7 @@ def _run_child(peer: PtyPeer, mode: str, sig: signal.Signals | None) -> int:
         code = child.wait(10)
     finally:
         child.kill()
-    deadline = time.monotonic() + 1.0
+    deadline = time.monotonic() + 5.0
     while time.monotonic() < deadline and peer.commands[-1:] != ["D,0,0"]:
         time.sleep(0.01)  # the peer thread may still be reading the last bytes
     return code

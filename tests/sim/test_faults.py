@@ -125,10 +125,29 @@ def world() -> World:
     return World(load_world(), SimClock())
 
 
-def transact(port: serial.Serial, command: bytes, wait_s: float = 0.15) -> bytes:
+ABSENT_S = 0.3
+"""How long a reply that must not come is waited for."""
+
+
+def transact(port: serial.Serial, command: bytes, done=None, timeout_s: float = 5.0) -> bytes:
+    """Write ``command``; read what comes until ``done(bytes so far)`` or ``timeout_s``.
+
+    ``done`` defaults to "a line ended by CR LF". Polling rather than a fixed sleep keeps the
+    tests right on a loaded machine; a reply that must not come is given ``ABSENT_S``.
+    """
     port.write(command)
-    time.sleep(wait_s)
-    return port.read(port.in_waiting)
+    return receive(port, done or (lambda got: got.endswith(b"\r\n")), timeout_s)
+
+
+def receive(port: serial.Serial, done, timeout_s: float = 5.0) -> bytes:
+    """What arrives until ``done(bytes so far)`` or ``timeout_s``."""
+    got = b""
+    deadline = time.monotonic() + timeout_s
+    while not done(got) and time.monotonic() < deadline:
+        got += port.read(port.in_waiting or 1)
+        if not port.in_waiting:
+            time.sleep(0.005)
+    return got
 
 
 def faulty(world: World, kind: str, **extra) -> Emulator:
@@ -137,13 +156,13 @@ def faulty(world: World, kind: str, **extra) -> Emulator:
 
 def test_pty_drop(world):
     with faulty(world, "drop") as emu, serial.Serial(emu.port, timeout=0) as port:
-        assert transact(port, b"B\n") == b""
+        assert transact(port, b"B\n", timeout_s=ABSENT_S) == b""
         assert emu.faults.counts["drop"] == 1
 
 
 def test_pty_garbage(world):
     with faulty(world, "garbage") as emu, serial.Serial(emu.port, timeout=0) as port:
-        got = transact(port, b"B\n")
+        got = transact(port, b"B\n", lambda got: got.endswith(b"b,5.02,5.01\r\n"))
         assert got.endswith(b"b,5.02,5.01\r\n") and len(got) > 13
 
 
@@ -156,32 +175,36 @@ def test_pty_late(world):
 
 
 def test_pty_split(world):
-    with faulty(world, "split", split_gap_s=0.1) as emu, serial.Serial(emu.port, timeout=0) as port:
-        first = transact(port, b"B\n", wait_s=0.05)
-        time.sleep(0.15)
-        second = port.read(100)
-        assert first and second and first + second == b"b,5.02,5.01\r\n"
+    with faulty(world, "split", split_gap_s=0.3) as emu, serial.Serial(emu.port, timeout=0) as port:
+        first = transact(port, b"B\n", lambda got: len(got) > 0)
+        t_first = time.monotonic()
+        rest = receive(port, lambda got: (first + got).endswith(b"\r\n"))
+        gap_s = time.monotonic() - t_first
+        assert first + rest == b"b,5.02,5.01\r\n" and first and rest
+        assert gap_s >= 0.25
 
 
 def test_pty_merge(world):
     with faulty(world, "merge") as emu, serial.Serial(emu.port, timeout=0) as port:
-        assert transact(port, b"B\n") == b""
+        assert transact(port, b"B\n", timeout_s=ABSENT_S) == b""
         emu.faults.config = FaultConfig()
-        assert transact(port, b"D,0,0\n") == b"b,5.02,5.01\r\nd\r\n"
+        both = transact(port, b"D,0,0\n", lambda got: got.endswith(b"d\r\n"))
+        assert both == b"b,5.02,5.01\r\nd\r\n"
 
 
 def test_pty_reset_prints_the_banner_and_stops_the_motors(world):
     with Emulator(world) as emu, serial.Serial(emu.port, timeout=0) as port:
         assert transact(port, b"D,20,20\n") == b"d\r\n"
         emu.faults.config = FaultConfig(reset=1.0)
-        banner = transact(port, b"E\n")
+        last = BANNER_LINES[-1].encode() + b"\r\n"
+        banner = transact(port, b"E\n", lambda got: got.endswith(last))
         assert banner.decode().splitlines() == list(BANNER_LINES)
         assert world.measured_speed() == (0, 0) and emu.device.resets == 1
 
 
 def test_pty_corrupt(world):
     with faulty(world, "corrupt", seed=3) as emu, serial.Serial(emu.port, timeout=0) as port:
-        got = transact(port, b"B\n")
+        got = transact(port, b"B\n", lambda got: len(got) >= 13)
         assert len(got) == 13 and got != b"b,5.02,5.01\r\n" and got.endswith(b"\r\n")
 
 

@@ -21,6 +21,9 @@ COMMAND_LINES = {
     "K": b"K", "L": b"L,0,2", "N": b"N", "O": b"O", "P": b"P,100,-100", "R": b"R,3",
     "T": b"T,1,B", "W": b"W,42,3",
 }  # fmt: skip
+TRIES = 3
+"""Wall-time upper bounds get this many tries: a loaded machine can stall one run, while lower
+bounds (never faster than the wire) are checked on every try."""
 
 
 @pytest.fixture
@@ -94,15 +97,19 @@ def test_output_pacing_at_9600_baud(device):
     transport = PtyTransport(DeviceLink(device), baud=9600)
     try:
         with open_port(transport.path) as port:
-            ct = char_time_s(9600)
-            times = []
-            for _ in range(5):
-                t0 = time.monotonic()
-                port.write(b"N\n")
-                reply = port.read_until(b"\r\n")
-                times.append(time.monotonic() - t0)
-            wire = (2 + len(reply)) * ct
-            assert wire <= min(times) and sorted(times)[2] < 1.3 * wire
+            for _ in range(TRIES):
+                times, reply = [], b""
+                for _ in range(5):
+                    t0 = time.monotonic()
+                    port.write(b"N\n")
+                    reply = port.read_until(b"\r\n")
+                    times.append(time.monotonic() - t0)
+                wire = (2 + len(reply)) * char_time_s(9600)
+                assert wire <= min(times)  # never faster than the wire, however loaded
+                if sorted(times)[2] < 1.3 * wire:
+                    break
+            else:
+                pytest.fail(f"median round trip above 1.3 x {wire:.4f} s in {TRIES} tries: {times}")
     finally:
         transport.close()
 
@@ -119,18 +126,24 @@ def test_input_is_accepted_no_faster_than_the_baud_rate(device):
 
     link.receive = stamped
     transport = PtyTransport(link, baud=9600)
+    burst = b"D,10,10\n" * 12  # 96 characters written at once: 110 ms on the wire
+    ct = char_time_s(9600)
     try:
         with open_port(transport.path) as port:
-            burst = b"D,10,10\n" * 12  # 96 characters written at once: 110 ms on the wire
-            t0 = time.monotonic()
-            port.write(burst)
-            replies = port.read(3 * 12)
-            elapsed = time.monotonic() - t0
-        ct = char_time_s(9600)
-        assert replies == b"d\r\n" * 12
-        # line i is seen no earlier than its last byte could have arrived
-        assert all(t >= t0 + 8 * (i + 1) * ct for i, t in enumerate(seen))
-        assert len(burst) * ct <= elapsed < 2 * (len(burst) + len(replies)) * ct
+            for _ in range(TRIES):
+                seen.clear()
+                t0 = time.monotonic()
+                port.write(burst)
+                replies = port.read(3 * 12)
+                elapsed = time.monotonic() - t0
+                assert replies == b"d\r\n" * 12
+                # line i is seen no earlier than its last byte could have arrived
+                assert all(t >= t0 + 8 * (i + 1) * ct for i, t in enumerate(seen))
+                assert len(burst) * ct <= elapsed
+                if elapsed < 2 * (len(burst) + len(replies)) * ct:
+                    break
+            else:
+                pytest.fail(f"a 96-character burst took {elapsed:.3f} s in each of {TRIES} tries")
     finally:
         transport.close()
 
@@ -151,10 +164,16 @@ def test_firmware_delay(device):
     transport = PtyTransport(DeviceLink(device, firmware_delay_s=0.1))
     try:
         with open_port(transport.path) as port:
-            t0 = time.monotonic()
-            port.write(b"B\n")
-            assert port.read_until(b"\r\n") == b"b,5.02,5.01\r\n"
-            assert 0.1 <= time.monotonic() - t0 < 0.4
+            for _ in range(TRIES):
+                t0 = time.monotonic()
+                port.write(b"B\n")
+                assert port.read_until(b"\r\n") == b"b,5.02,5.01\r\n"
+                elapsed = time.monotonic() - t0
+                assert elapsed >= 0.1
+                if elapsed < 0.4:
+                    break
+            else:
+                pytest.fail(f"a 0.1 s firmware delay took {elapsed:.3f} s in each of {TRIES} tries")
     finally:
         transport.close()
 
