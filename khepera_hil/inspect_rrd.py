@@ -140,6 +140,8 @@ class RunSummary:
 def read_recording(path: str | Path, *, partial: bool = False) -> RecordingData:
     """Read a khepera-hil recording; ``partial`` reads a truncated file up to the damage."""
     path = Path(path)
+    if path.is_dir():
+        raise RecordingReadError(f"{path}: a folder, not a recording file")
     if not path.is_file():
         raise RecordingReadError(f"{path}: no such recording file")
     with tempfile.TemporaryDirectory(prefix="khepera-rrd-") as tmp:
@@ -486,13 +488,14 @@ def _table(data: RecordingData, s: Series) -> tuple[list[str], list[list[Any]]] 
             header += names
             columns += [[v[j] if j < len(v) else None for v in inst] for j in range(width)]
         elif any(isinstance(v, list) for v in flat):
-            axes = _COMPONENT_AXES.get(comp) or tuple(f"{comp}_{j}" for j in range(2))
+            floor = s.entity.startswith("world/") and _COMPONENT_AXES.get(comp)
+            axes = floor or tuple(f"{comp.split(':')[-1]}_{j}" for j in range(2))
             header += list(axes)
             columns += [[v[j] if v else None for v in flat] for j in range(len(axes))]
         else:
             header.append(comp.split(":")[-1])
             columns.append(flat)
-    if "Arrows2D:vectors" in s.values:
+    if "Arrows2D:vectors" in s.values and "dx" in header:
         header.append("theta_rad")
         dx, dy = columns[header.index("dx")], columns[header.index("dy")]
         columns.append([math.atan2(b, a) for a, b in zip(dx, dy, strict=True)])

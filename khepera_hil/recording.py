@@ -19,7 +19,8 @@ Entity layout (stable; ``khepera_hil.inspect_rrd`` reads it back)::
     camera/image, camera/markers                   JPEG frame, detected marker outlines (px)
     camera/tracked, camera/status                  1/0 per frame, tracking status and detail
     ekm/winner, ekm/fan_in, ekm/fan_out, ekm/query winner neuron and its weights per decision
-    ekm/map/{output,input}                         the map's lattice (Figure 4 view)
+    ekm/map/input, .../arrows, .../winner          Figure 4: lattice on (wl, wr), fan-out arrows
+    ekm/map/output, .../winner                     the lattice on the output plane
     serial/log                                     every command and reply; errors, retries WARN
     events                                         free text events
     summary                                        final numbers as JSON (static)
@@ -414,33 +415,41 @@ class Recorder:
 
     # -- robot ----------------------------------------------------------------------------
 
-    def log_speeds(self, commanded: WheelSpeeds, measured: WheelSpeeds | None = None) -> None:
-        """Commanded (and measured) wheel speeds, Khepera units."""
+    def log_speeds(
+        self, commanded: WheelSpeeds | None, measured: WheelSpeeds | None = None
+    ) -> None:
+        """Commanded and/or measured wheel speeds, Khepera units (None: not this step)."""
         if self._stream is None:
             return
         rr = self._rr
         with self._lock:
-            self._row("speeds/commanded/left", (rr.Scalars,), scalars=float(commanded.left))
-            self._row("speeds/commanded/right", (rr.Scalars,), scalars=float(commanded.right))
-            if measured is not None:
-                self._row("speeds/measured/left", (rr.Scalars,), scalars=float(measured.left))
-                self._row("speeds/measured/right", (rr.Scalars,), scalars=float(measured.right))
+            for kind, speeds in (("commanded", commanded), ("measured", measured)):
+                if speeds is not None:
+                    self._row(f"speeds/{kind}/left", (rr.Scalars,), scalars=float(speeds.left))
+                    self._row(f"speeds/{kind}/right", (rr.Scalars,), scalars=float(speeds.right))
 
     def log_sensors(self, proximity: Sequence[int], ambient: Sequence[int]) -> None:
-        """The 8 proximity and 8 ambient values, as series and as bars around the robot."""
+        """The 8 proximity and 8 ambient values, as series and as bars around the robot.
+
+        An empty sequence means that kind was not read this step (nothing is logged for it).
+        """
         if self._stream is None:
             return
-        rr = self._rr
         with self._lock:
-            prox = [float(v) for v in proximity]
-            amb = [float(v) for v in ambient]
-            self._row("sensors/proximity", (rr.Scalars,), many=len(prox), scalars=prox)
-            self._row("sensors/ambient", (rr.Scalars,), many=len(amb), scalars=amb)
             pose = self._reference_pose()
-            if pose is not None:
-                self._bars("proximity", pose, [v / SENSOR_MAX for v in proximity], (230, 60, 60))
-                light = [1.0 - v / SENSOR_MAX for v in ambient]
-                self._bars("ambient", pose, light, (250, 210, 40))
+            for name, values, color in (
+                ("proximity", proximity, (230, 60, 60)),
+                ("ambient", ambient, (250, 210, 40)),
+            ):
+                if not len(values):
+                    continue
+                floats = [float(v) for v in values]
+                self._row(f"sensors/{name}", (self._rr.Scalars,), many=len(floats), scalars=floats)
+                if pose is not None:
+                    bars = [v / SENSOR_MAX for v in floats]  # proximity: longer = closer
+                    if name == "ambient":
+                        bars = [1.0 - f for f in bars]  # ambient reads lower in more light
+                    self._bars(name, pose, bars, color)
 
     def _reference_pose(self) -> Pose | None:
         for kind in POSE_KINDS:
@@ -578,17 +587,23 @@ class Recorder:
             self._row("ekm/fan_in", (rr.Scalars,), many=len(w_in), scalars=w_in)
             self._row("ekm/fan_out", (rr.Scalars,), many=len(w_out), scalars=w_out)
             self._row("ekm/query", (rr.Scalars,), many=len(q), scalars=q)
-            if len(w_out) >= 2:
-                self._row(
-                    "ekm/map/output/winner",
-                    (rr.Points2D,),
-                    positions=w_out[:2],
-                    radii=4.0,
-                    colors=(255, 0, 0),
-                )
+            for name, w in (("output", w_out), ("input", w_in)):
+                if len(w) >= 2:
+                    self._row(
+                        f"ekm/map/{name}/winner",
+                        (rr.Points2D,),
+                        positions=w[:2],
+                        radii=4.0,
+                        colors=(255, 0, 0),
+                    )
 
     def log_ekm_map(self, ekm: Any) -> None:
-        """The map's lattice in output and input space (the paper's Figure 4 view)."""
+        """The map as the paper's Figure 4, at the current step (log again after adapting).
+
+        ``ekm/map/input``: the lattice on the input plane (wl, wr) and, for a (theta, delta)
+        map, each neuron's fan-out as an arrow; ``ekm/map/output``: the lattice on the output
+        plane, the space backward mode searches. Both are drawn y up, the output plane square.
+        """
         if self._stream is None:
             return
         rr = self._rr
@@ -596,14 +611,27 @@ class Recorder:
         fan_out = np.asarray(ekm.fan_out, dtype=np.float64)
         rows = int(getattr(ekm, "rows", 1))
         cols = int(getattr(ekm, "cols", len(fan_in) // max(rows, 1)))
-        self._now()
-        for name, weights in (("output", fan_out), ("input", fan_in)):
-            if weights.ndim != 2 or weights.shape[1] < 2 or rows * cols != len(weights):
-                continue
-            grid = weights[:, :2].reshape(rows, cols, 2)
-            strips = [*grid, *grid.transpose(1, 0, 2)]
-            self._stream.log(f"ekm/map/{name}", rr.LineStrips2D(strips, colors=[(120, 120, 255)]))
-            self._stream.log(f"ekm/map/{name}/neurons", rr.Points2D(grid.reshape(-1, 2), radii=1.5))
+        with self._lock:
+            self._now()
+            for name, weights in (("output", fan_out), ("input", fan_in)):
+                if weights.ndim != 2 or weights.shape[1] < 2 or rows * cols != len(weights):
+                    continue
+                grid = weights[:, :2].reshape(rows, cols, 2)
+                span = np.ptp(weights[:, :2], axis=0)
+                aspect = span[1] / span[0] if name == "output" and np.all(span > 0) else 1.0
+                entity = f"ekm/map/{name}"
+                self._static(entity, rr.Transform3D(scale=[aspect, -1.0, 1.0]))
+                strips = [*grid, *grid.transpose(1, 0, 2)]
+                self._stream.log(entity, rr.LineStrips2D(strips, colors=[(120, 120, 255)]))
+                self._stream.log(f"{entity}/neurons", rr.Points2D(grid.reshape(-1, 2), radii=1.5))
+            if fan_in.shape[1:] == (2,) and fan_out.shape[1:] == (2,) and rows * cols > 1:
+                from khepera_hil.figures import fan_out_arrows
+
+                origins, vectors = fan_out_arrows(ekm)
+                self._stream.log(
+                    "ekm/map/input/arrows",
+                    rr.Arrows2D(origins=origins, vectors=vectors, colors=[(220, 40, 40)]),
+                )
 
     # -- text -----------------------------------------------------------------------------
 
@@ -818,7 +846,12 @@ def default_blueprint() -> Any:
                 rrb.TimeSeriesView(name="ambient", origin="sensors/ambient"),
                 rrb.Tabs(
                     rrb.TextLogView(name="events", origin="events"),
-                    rrb.Spatial2DView(name="EKM map", origin="ekm/map"),
+                    rrb.Spatial2DView(
+                        name="EKM map (Figure 4)", origin="ekm/map", contents=["ekm/map/input/**"]
+                    ),
+                    rrb.Spatial2DView(
+                        name="EKM fan-out", origin="ekm/map", contents=["ekm/map/output/**"]
+                    ),
                     rrb.TimeSeriesView(name="EKM", origin="ekm", contents=["ekm/winner"]),
                     rrb.TextDocumentView(name="summary", origin="summary"),
                 ),

@@ -15,6 +15,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from drivers.khepera import TrafficEvent
 from khepera_hil.recording import Recorder, RecorderConfig
 from khepera_hil.robot import (
     SPEED_UNIT_MM_S,
@@ -33,17 +34,6 @@ TARGET = Point(700.0, 500.0)
 LOST_FRAMES = frozenset({5, 6, 7, 20, 33})
 RETRY_STEPS = frozenset({4, 17})
 ERROR_STEPS = frozenset({9})
-
-
-@dataclass
-class TrafficEvent:
-    """Stands in for the driver's TrafficEvent (same fields)."""
-
-    t_s: float
-    command: str
-    reply: str | None
-    error: str | None
-    attempt: int
 
 
 @dataclass

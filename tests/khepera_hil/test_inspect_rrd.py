@@ -2,17 +2,21 @@
 
 from __future__ import annotations
 
-import argparse
 import csv
+import functools
 import json
 import math
+from dataclasses import dataclass, field
 
 import numpy as np
 import pytest
 import rerun as rr
+from command_runner import run_command
 from recording_runs import ERROR_STEPS, LOST_FRAMES, RETRY_STEPS, TARGET, record
 
+from drivers.khepera import TrafficEvent
 from khepera_hil.commands import inspect
+from khepera_hil.connect import emulated_rig
 from khepera_hil.inspect_rrd import (
     ForeignFileError,
     RecordingReadError,
@@ -22,14 +26,15 @@ from khepera_hil.inspect_rrd import (
     read_recording,
     summarize,
 )
+from khepera_hil.recording import Recorder
+from khepera_hil.robot import Observation, Point, Pose, WheelSpeeds
+from sim.camera import CameraConfig
+from sim.emulator import Emulator
+from sim.faults import FaultConfig
 
 
 def main(argv: list[str]) -> int:
-    """``khepera-hil inspect ...`` through the command's own parser (not every command's)."""
-    parser = argparse.ArgumentParser(prog="khepera-hil")
-    inspect.register(parser.add_subparsers(dest="command"))
-    args = parser.parse_args(argv)
-    return args.func(args)
+    return run_command(inspect, argv)
 
 
 @pytest.fixture(scope="module")
@@ -95,6 +100,11 @@ def test_csv_export_has_one_file_per_series_with_the_logged_values(recorded, tmp
         serial = list(csv.DictReader(f))
     assert [r["command"] for r in serial] == [e.command for e in run.serial]
     assert not (out / "camera.image.csv").exists()  # frames are not a table
+    with open(out / "ekm.map.input.winner.csv") as f:
+        winners = list(csv.DictReader(f))  # the winner's fan-in: here the commanded speeds
+    assert [(float(r["positions_0"]), float(r["positions_1"])) for r in winners] == [
+        (c.left, c.right) for c in run.commanded
+    ]
 
 
 def test_export_returns_the_files_it_wrote(recorded, tmp_path):
@@ -158,9 +168,11 @@ def test_another_applications_recording_is_foreign(tmp_path):
         read_recording(other)
 
 
-def test_missing_file_names_it(tmp_path):
+def test_missing_file_or_a_folder_names_it(tmp_path):
     with pytest.raises(RecordingReadError, match=r"nothere\.rrd: no such recording file"):
         read_recording(tmp_path / "nothere.rrd")
+    with pytest.raises(RecordingReadError, match="a folder, not a recording file"):
+        read_recording(tmp_path)
 
 
 def test_run_without_target_or_poses_has_no_distance(tmp_path):
@@ -177,3 +189,114 @@ def test_run_without_target_or_poses_has_no_distance(tmp_path):
     assert s.target is None and s.final_distance_mm is None and s.path_length_mm is None
     assert s.camera_frames == 0 and s.tracking_losses == 0 and s.summary is None
     assert math.isfinite(s.wall_time_s)
+
+
+# -- a run on the emulator, through the Rig, recorded and read back --------------------------
+
+EMULATED_STEPS = 12
+EMULATED_TARGET = Point(650.0, 420.0)
+
+
+@dataclass
+class EmulatedRun:
+    """What the run itself saw and did, step by step, to hold the recording against."""
+
+    truth: list[Pose] = field(default_factory=list)
+    sent: list[WheelSpeeds] = field(default_factory=list)
+    measured: list[WheelSpeeds] = field(default_factory=list)
+    proximity: list[tuple[int, ...]] = field(default_factory=list)
+    observations: list[Observation] = field(default_factory=list)
+    traffic: list[TrafficEvent] = field(default_factory=list)
+    retries: int = 0
+
+
+@pytest.fixture(scope="module")
+def emulated(tmp_path_factory):
+    """A seeded emulator run with corrupted replies (so retries happen), recorded to a file."""
+    path = tmp_path_factory.mktemp("emulated") / "run.rrd"
+    run = EmulatedRun()
+    faulty = functools.partial(Emulator, faults=FaultConfig(corrupt=0.1, seed=4))
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr("sim.emulator.Emulator", faulty)
+        recorder = Recorder.open("emulated", path=path, argv=["test", "emulated"])
+        rig = emulated_rig(seed=2, recorder=recorder, camera_config=CameraConfig(640, 480))
+    with rig:
+        rig.driver.add_listener(run.traffic.append)
+        for step in range(EMULATED_STEPS):
+            rig.mark_step(step)
+            run.truth.append(rig.world.pose())
+            obs = rig.observe()
+            pose = obs.robot or run.truth[-1]
+            phi, rho = pose.bearing_to(EMULATED_TARGET)
+            run.sent.append(rig.set_speeds(3 + 0.02 * rho - 5 * phi, 3 + 0.02 * rho + 5 * phi))
+            run.measured.append(rig.read_speeds())
+            run.proximity.append(rig.read_proximity())
+            recorder.log_speeds(None, run.measured[-1])
+            recorder.log_sensors(run.proximity[-1], ())
+            run.observations.append(obs)
+            rig.clock.sleep(0.5)
+        run.retries = rig.driver.stats.retries
+    return path, run, read_recording(path)
+
+
+def test_an_emulator_run_reads_back_as_it_ran(emulated):
+    _, run, data = emulated
+    steps = list(range(EMULATED_STEPS))
+    truth_steps, truth = data.poses("truth")
+    assert list(truth_steps) == steps
+    np.testing.assert_allclose(truth, [[p.x_mm, p.y_mm, p.theta_rad] for p in run.truth], atol=1e-3)
+    seen = [(i, o.robot) for i, o in enumerate(run.observations) if o.robot is not None]
+    assert len(seen) >= EMULATED_STEPS - 1, "the tracker should see the robot"
+    cam_steps, cam = data.poses("camera")
+    assert list(cam_steps) == [i for i, _ in seen]
+    np.testing.assert_allclose(cam[:, :2], [[p.x_mm, p.y_mm] for _, p in seen], atol=1e-3)
+    for kind, speeds in (("commanded", run.sent), ("measured", run.measured)):
+        for side in ("left", "right"):
+            s, values = data.scalars(f"speeds/{kind}/{side}")
+            assert list(s) == steps
+            assert list(values[:, 0]) == [getattr(w, side) for w in speeds], (kind, side)
+    _, prox = data.scalars("sensors/proximity")
+    np.testing.assert_array_equal(prox, np.array(run.proximity, dtype=float))
+    assert "sensors/ambient" not in data.series  # not read: nothing logged
+    _, tracked = data.scalars("camera/tracked")
+    assert list(tracked[:, 0]) == [1.0 if o.ok else 0.0 for o in run.observations]
+    assert data.series["serial/log"].column("command") == [e.command for e in run.traffic]
+    for s in data.series.values():
+        np.testing.assert_allclose(s.sim_s, s.steps * 0.5, atol=1e-6, err_msg=s.entity)
+
+
+def test_an_emulator_runs_summary_matches_the_run(emulated):
+    _, run, data = emulated
+    s = summarize(data)
+    assert (s.run_name, s.steps, s.last_step) == ("emulated", EMULATED_STEPS, EMULATED_STEPS - 1)
+    assert s.robot_time_s == pytest.approx(0.5 * (EMULATED_STEPS - 1))
+    xy = np.array([[p.x_mm, p.y_mm] for p in run.truth])
+    assert s.path_length_mm == pytest.approx(np.sum(np.hypot(*np.diff(xy, axis=0).T)), abs=0.01)
+    assert s.path_length_mm > 50, "the robot should have moved"
+    camera_target = [o.target for o in run.observations if o.target is not None][-1]
+    assert s.target == pytest.approx((camera_target.x_mm, camera_target.y_mm), abs=1e-3)
+    assert s.final_distance_mm == pytest.approx(run.truth[-1].point.distance_to(camera_target))
+    assert s.commands_sent == len(run.traffic)
+    assert s.protocol_errors == sum(e.error is not None for e in run.traffic) > 0
+    assert s.retries == run.retries > 0, "corrupted replies should have been retried"
+    assert s.camera_frames == len(run.observations) == EMULATED_STEPS
+    assert s.frames_without_pose == sum(o.robot is None for o in run.observations)
+    assert s.complete
+
+
+def test_the_goto_command_records_a_run_that_inspect_summarises(tmp_path, capsys):
+    from khepera_hil.commands import goto
+
+    path = tmp_path / "goto.rrd"
+    argv = ["goto", "--emulator", "--camera-size", "640x480", "--analytic"]
+    argv += ["--target", "300,300", "--rrd", str(path), "--json"]
+    code = run_command(goto, argv)
+    reported = json.loads(capsys.readouterr().out)
+    assert code == 0 and reported["reason"] == "arrived"
+    s = summarize(read_recording(path))
+    assert s.complete and s.run_name == "goto" and s.summary == reported
+    assert s.last_step == reported["steps"]
+    assert s.target == pytest.approx((300.0, 300.0), abs=1.0)
+    assert s.final_distance_mm < 10.0 + 3.0  # arrival radius, truth vs camera
+    assert s.commands_by_letter["D"] >= reported["steps"]
+    assert s.camera_frames >= reported["fixes"]

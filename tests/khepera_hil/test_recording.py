@@ -299,7 +299,7 @@ def test_ekm_map_lattice_and_decisions_with_the_whole_weight_matrices(tmp_path):
     rng = np.random.default_rng(3)
     x = rng.uniform(-10, 10, (200, 2))
     ekm = ExtendedKohonenMap(3, 4, 2, 2, seed=1).fit(
-        x, np.column_stack([x[:, 1] - x[:, 0], x.sum(1)])
+        x, np.column_stack([0.05 * (x[:, 1] - x[:, 0]), 30 + x.sum(1)])
     )
     assert np.ptp(ekm.fan_out) > 1  # a trained map, not its zero start
     path = tmp_path / "ekm.rrd"
@@ -316,6 +316,15 @@ def test_ekm_map_lattice_and_decisions_with_the_whole_weight_matrices(tmp_path):
     np.testing.assert_allclose(strips[3], ekm.fan_out[::4], rtol=1e-6)
     neurons = data.series["ekm/map/input/neurons"].values["Points2D:positions"][0]
     np.testing.assert_allclose(neurons, ekm.fan_in, rtol=1e-6)
+    arrows = data.series["ekm/map/input/arrows"].values
+    np.testing.assert_allclose(arrows["Arrows2D:origins"][0], ekm.fan_in, rtol=1e-6)
+    vectors = np.array(arrows["Arrows2D:vectors"][0])
+    lengths, ups = np.hypot(*vectors.T), vectors[:, 1] / np.hypot(*vectors.T)
+    np.testing.assert_allclose(lengths / lengths.max(), ekm.fan_out[:, 1] / ekm.fan_out[:, 1].max())
+    np.testing.assert_allclose(ups, np.cos(ekm.fan_out[:, 0]), atol=1e-6)  # theta from up
+    for name, weights in (("input", ekm.fan_in), ("output", ekm.fan_out)):
+        winners = data.series[f"ekm/map/{name}/winner"].column("Points2D:positions")
+        np.testing.assert_allclose(winners, weights[[5, 7]], rtol=1e-6)
     _, fan_in = data.scalars("ekm/fan_in")
     _, fan_out = data.scalars("ekm/fan_out")
     np.testing.assert_allclose(fan_in, ekm.fan_in[[5, 7]], rtol=1e-12)

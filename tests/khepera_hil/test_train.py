@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-import argparse
-
 import numpy as np
 import pytest
+from command_runner import run_command
 
 from khepera_hil.commands import train
 from khepera_hil.dataset import DatasetError, DatasetWriter, Example
@@ -13,11 +12,7 @@ from khepera_hil.ekm import ExtendedKohonenMap
 
 
 def main(argv: list[str]) -> int:
-    """Parse and run like ``khepera-hil``, with only this command registered."""
-    parser = argparse.ArgumentParser(prog="khepera-hil")
-    train.register(parser.add_subparsers(dest="command"))
-    args = parser.parse_args(argv)
-    return args.func(args)
+    return run_command(train, argv)
 
 
 def write_dataset(path, n=400, seed=0):
