@@ -42,6 +42,12 @@ def fast(port, **kw) -> Khepera:
     return Khepera(port, **{**FAST, **kw})
 
 
+def over_pty(path: str, **kw) -> Khepera:
+    """``fast`` on a pty peer where no timeout is meant: a loaded machine can delay the peer's
+    thread past ``FAST``'s margin, and a generous one costs nothing when the reply comes."""
+    return fast(path, **{"timeout_margin_s": 1.0, **kw})
+
+
 class Script:
     """A responder that answers the n-th command line with the n-th scripted reply per letter."""
 
@@ -66,7 +72,7 @@ def peer():
 
 
 def test_every_command_over_a_pty_returns_typed_values(peer):
-    with fast(peer.path) as k:
+    with over_pty(peer.path) as k:
         assert k.versions() == Versions("5.02", "5.01")
         k.set_speed(20, -20)
         assert k.read_speed() == WheelSpeeds(20, -20)
@@ -138,7 +144,7 @@ def test_supported_baud_rates_configure_the_port(peer, baud):
 
 @pytest.mark.parametrize("terminator", [b"\n", b"\r", b"\r\n"])
 def test_terminator_is_what_goes_on_the_wire(peer, terminator):
-    with fast(peer.path, terminator=terminator) as k:
+    with over_pty(peer.path, terminator=terminator) as k:
         k.read_speed()
     assert terminator + b"E" + terminator in bytes(peer.received)
     with pytest.raises(ValueError, match="terminator"):
@@ -278,14 +284,14 @@ def test_garbage_is_retried(garbage):
 
 def test_a_split_reply_is_assembled(peer):
     peer.respond = Script(O=[[(0.0, b"o,1,2,3"), (0.01, b",4,5,6,7"), (0.01, b",8\r"), (0, b"\n")]])
-    with fast(peer.path) as k:
+    with over_pty(peer.path) as k:
         assert k.read_ambient() == (1, 2, 3, 4, 5, 6, 7, 8)
         assert k.stats.retries == 0
 
 
 def test_a_banner_mid_session_is_skipped_and_counted(peer):
     peer.respond = Script(H=[BANNER + b"h,0,0\r\n"])
-    with fast(peer.path) as k, caplog_at_warning() as records:
+    with over_pty(peer.path) as k, caplog_at_warning() as records:
         assert k.read_position() == (0, 0)
         assert k.stats.banners == 1 and k.stats.retries == 0
     assert any("reset" in r.getMessage() for r in records)
@@ -399,7 +405,7 @@ def test_threads_each_get_their_own_answers(peer):
     robot = CannedRobot(counters=(11, 22))
     peer.respond = robot
     results: dict[str, set] = {"E": set(), "H": set(), "N": set()}
-    with fast(peer.path) as k:
+    with over_pty(peer.path) as k:
         calls = {"E": k.read_speed, "H": k.read_position, "N": k.read_proximity}
 
         def hammer(letter: str) -> None:
@@ -462,7 +468,7 @@ def test_a_port_that_stays_gone_raises_port_gone(tmp_path):
 
 
 def test_close_stops_the_motors_and_is_idempotent(peer):
-    k = fast(peer.path)
+    k = over_pty(peer.path)
     k.connect()
     k.set_speed(50, 50)
     k.close()
@@ -473,7 +479,7 @@ def test_close_stops_the_motors_and_is_idempotent(peer):
 
 
 def test_an_exception_leaving_the_with_block_stops_the_motors(peer):
-    with pytest.raises(RuntimeError, match="controller bug"), fast(peer.path) as k:
+    with pytest.raises(RuntimeError, match="controller bug"), over_pty(peer.path) as k:
         k.set_speed(30, 30)
         raise RuntimeError("controller bug")
     assert peer.commands[-2:] == ["D,30,30", "D,0,0"]
@@ -487,7 +493,7 @@ def test_stop_failure_on_close_does_not_hide_the_original_exception(peer):
 
 
 def test_close_without_stop_on_exit_sends_nothing(peer):
-    with fast(peer.path, stop_on_exit=False) as k:
+    with over_pty(peer.path, stop_on_exit=False) as k:
         k.set_speed(9, 9)
     assert peer.commands[-1] == "D,9,9"
 

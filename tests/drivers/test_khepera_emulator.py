@@ -14,6 +14,9 @@ from sim.faults import FaultConfig
 from sim.world import World, load_world
 
 QUICK = {"timeout_margin_s": 0.05, "quiet_s": 0.02}
+CLEAN = {"timeout_margin_s": 1.0, "quiet_s": 0.02}
+"""For a clean link, where no timeout is meant: a loaded machine may delay the pty's threads
+past QUICK's margin, and a generous margin costs nothing when the reply comes."""
 
 
 def emulator(transport: str = "inprocess", **kw) -> tuple[Emulator, SimClock]:
@@ -24,7 +27,7 @@ def emulator(transport: str = "inprocess", **kw) -> tuple[Emulator, SimClock]:
 @pytest.mark.parametrize("transport", ["inprocess", "pty"])
 def test_every_command_matches_the_emulated_world(transport):
     emu, clock = emulator(transport)
-    with emu, Khepera(emu.port, **QUICK) as k:
+    with emu, Khepera(emu.port, **CLEAN) as k:
         world = emu.world
         assert k.versions_info == Versions("5.02", "5.01") == k.versions()
         k.set_speed(20, -20)
@@ -59,14 +62,14 @@ def test_a_reopened_pty_still_answers():
     emu, _ = emulator("pty")
     with emu:
         for counters in ((1, 2), (3, 4)):
-            with Khepera(emu.port, **QUICK) as k:
+            with Khepera(emu.port, **CLEAN) as k:
                 k.set_counters(*counters)
                 assert k.read_position() == counters
 
 
 def test_paced_line_at_38400_answers_without_retries():
     emu, _ = emulator("pty", baud=38400)
-    with emu, Khepera(emu.port, baudrate=38400, **QUICK) as k:
+    with emu, Khepera(emu.port, baudrate=38400, **CLEAN) as k:
         t0 = time.monotonic()
         for _ in range(10):
             values = k.read_proximity()
