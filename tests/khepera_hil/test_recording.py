@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -364,3 +366,49 @@ def test_a_frame_without_an_image_logs_its_status_but_no_picture(tmp_path):
     data = read_recording(path)
     assert "camera/image" not in data.series
     assert data.series["camera/status"].column("status") == ["no_frame"]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _listening(port: int) -> bool:
+    with socket.socket() as s:
+        return s.connect_ex(("127.0.0.1", port)) == 0
+
+
+def test_saving_and_viewing_live_at_once_both_get_the_whole_run(tmp_path):
+    port, viewed = _free_port(), tmp_path / "viewer.rrd"
+    viewer = subprocess.Popen(  # rerun's own stand-in for a viewer: it saves what it receives
+        [sys.executable, "-m", "rerun", "--save", str(viewed), "--port", str(port)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        deadline = time.monotonic() + 30.0
+        while not _listening(port):
+            assert time.monotonic() < deadline and viewer.poll() is None, "viewer did not start"
+            time.sleep(0.1)
+        with Recorder.open(
+            "live", path=tmp_path / "file.rrd", connect=f"rerun+http://127.0.0.1:{port}/proxy"
+        ) as rec:
+            for step in range(20):
+                rec.set_step(step, step * 0.1)
+                rec.log_pose("truth", Pose(step, 2 * step, 0.0))
+        saved = read_recording(tmp_path / "file.rrd")
+        assert saved.complete and list(saved.poses("truth")[0]) == list(range(20))
+        deadline = time.monotonic() + 30.0
+        while True:  # the viewer gets the data over the network, a little later
+            with contextlib.suppress(RecordingError):
+                live = read_recording(viewed, partial=True)
+                if len(live.poses("truth")[0]) == 20:
+                    break
+            assert time.monotonic() < deadline, "the viewer never got the whole run"
+            time.sleep(0.2)
+        np.testing.assert_array_equal(live.poses("truth")[1], saved.poses("truth")[1])
+        assert live.recording_id == saved.recording_id
+    finally:
+        viewer.kill()
+        viewer.wait(timeout=30)
