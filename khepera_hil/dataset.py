@@ -13,7 +13,6 @@ import math
 import os
 from dataclasses import astuple, dataclass, fields
 from pathlib import Path
-from types import TracebackType
 
 import numpy as np
 
@@ -181,10 +180,5 @@ class DatasetWriter:
     def __enter__(self) -> DatasetWriter:
         return self
 
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()

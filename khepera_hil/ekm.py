@@ -95,7 +95,7 @@ class Schedule:
 
 @dataclass(frozen=True)
 class Quality:
-    """How good a map is on some examples (errors in normalised units unless named _units)."""
+    """How good a map is on some examples (quantisation error normalised, RMSE in output units)."""
 
     quantization_error: float
     topographic_error: float
