@@ -77,22 +77,9 @@ def register(subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     from khepera_hil.clock import WallClock
     from sim.emulator import Emulator
-    from sim.faults import FaultConfig, FaultSpecError
-    from sim.world import World, load_world
+    from sim.world import World
 
-    parser: argparse.ArgumentParser = args.parser
-    if args.time_scale <= 0:
-        parser.error(f"--time-scale must be positive, got {args.time_scale}")
-    if args.firmware_delay < 0:
-        parser.error(f"--firmware-delay must not be negative, got {args.firmware_delay}")
-    try:
-        faults = FaultConfig.parse(args.fault)
-    except FaultSpecError as e:
-        parser.error(f"--fault: {e}")
-    try:
-        config = load_world(args.world)
-    except (ValueError, OSError) as e:
-        parser.error(f"--world: {e}")
+    faults, config = _checked(args)
     world = World(config, WallClock(scale=args.time_scale))
     stop = _stop_on_signals()
     with Emulator(
@@ -111,6 +98,28 @@ def run(args: argparse.Namespace) -> int:
     if faults.active:
         print(f"khepera-hil emulate: faults injected: {dict(emu.faults.counts)}", file=sys.stderr)
     return 0
+
+
+def _checked(args: argparse.Namespace):
+    """The fault config and world config the arguments ask for; a usage error when bad."""
+    from sim.faults import FaultConfig, FaultSpecError
+    from sim.world import load_world
+
+    parser: argparse.ArgumentParser = args.parser
+    if args.time_scale <= 0:
+        parser.error(f"--time-scale must be positive, got {args.time_scale}")
+    if args.firmware_delay < 0:
+        parser.error(f"--firmware-delay must not be negative, got {args.firmware_delay}")
+    if args.camera_port is not None and not 0 <= args.camera_port <= 65535:
+        parser.error(f"--camera-port must be 0..65535, got {args.camera_port}")
+    try:
+        faults = FaultConfig.parse(args.fault)
+    except FaultSpecError as e:
+        parser.error(f"--fault: {e}")
+    try:
+        return faults, load_world(args.world)
+    except (ValueError, OSError) as e:
+        parser.error(f"--world: {e}")
 
 
 class _StopEvent(threading.Event):

@@ -180,6 +180,7 @@ def run_cli(*args: str) -> subprocess.CompletedProcess:
         (["--fault", "lose=1"], "lose"),
         (["--baud", "0"], "baud"),
         (["--baud", "1234"], "choose from 9600"),
+        (["--camera-port", "99999"], "camera-port"),
         (["--time-scale", "-1"], "scale"),
         (["--world", "/nonexistent/world.toml"], "world"),
     ],
