@@ -85,13 +85,19 @@ class Rig(Robot):
         return sent
 
     def read_speeds(self) -> WheelSpeeds:
-        return self.driver.read_speed()
+        measured = self.driver.read_speed()
+        self.recorder.log_speeds(None, measured)
+        return measured
 
     def read_proximity(self) -> tuple[int, ...]:
-        return self.driver.read_proximity()
+        values = self.driver.read_proximity()
+        self.recorder.log_sensors(values, ())
+        return values
 
     def read_ambient(self) -> tuple[int, ...]:
-        return self.driver.read_ambient()
+        values = self.driver.read_ambient()
+        self.recorder.log_sensors((), values)
+        return values
 
     def read_counters(self) -> tuple[int, int]:
         return self.driver.read_position()
@@ -109,8 +115,6 @@ class Rig(Robot):
         self.recorder.log_frame(frame, obs, self.tracker.detections)
         if obs.robot is not None:
             self.recorder.log_pose("camera", obs.robot)
-        if obs.target is not None:
-            self.recorder.log_target(obs.target)
         return obs
 
     def close(self) -> None:
