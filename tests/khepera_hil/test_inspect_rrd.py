@@ -231,8 +231,6 @@ def emulated(tmp_path_factory):
             run.sent.append(rig.set_speeds(3 + 0.02 * rho - 5 * phi, 3 + 0.02 * rho + 5 * phi))
             run.measured.append(rig.read_speeds())
             run.proximity.append(rig.read_proximity())
-            recorder.log_speeds(None, run.measured[-1])
-            recorder.log_sensors(run.proximity[-1], ())
             run.observations.append(obs)
             rig.clock.sleep(0.5)
         run.retries = rig.driver.stats.retries
