@@ -2,10 +2,10 @@
 
 Runs the camera-mode controller over seeded start/target pairs on the in-process emulator and
 times every stage of a step: render (synthetic camera), track (ArUco tracker), EKM (backward
-choice and forward prediction), serial (driver transactions) and the rest (the control loop
-itself). Side by side, the same stages are called bare, without the loop, as the baseline:
-the loop's overhead is the ratio of a closed-loop step to the sum of its bare stages.
-Exits non-zero if the loop costs more than 1.25x its stages.
+choice and forward prediction), serial (driver transactions, with the world's integration
+behind them) and the rest (the control loop itself). Side by side, the baseline drives the
+same pairs for the same number of steps with the same calls but fixed speeds and no
+controller. Exits non-zero if a closed-loop step costs more than 1.15x an open-loop one.
 """
 
 from __future__ import annotations
@@ -21,10 +21,9 @@ from khepera_hil.connect import emulated_rig
 from khepera_hil.control import EkmSteering, GotoConfig, goto
 from khepera_hil.ekm import ExtendedKohonenMap
 from khepera_hil.experiments import fig6_world, make_pairs
-from khepera_hil.robot import Point, Pose, WheelSpeeds
 from sim.camera import CameraConfig
 
-MAX_OVERHEAD = 1.25
+MAX_OVERHEAD = 1.15
 PAIRS = 12
 
 
@@ -51,7 +50,7 @@ def analytic_map() -> ExtendedKohonenMap:
     return ExtendedKohonenMap(6, 6, 2, 2, seed=0).fit(X, Y)
 
 
-def closed_loop(size: tuple[int, int], ekm: ExtendedKohonenMap) -> tuple[float, dict, int]:
+def closed_loop(size: tuple[int, int], ekm: ExtendedKohonenMap) -> tuple[float, dict, list[int]]:
     """Seconds per step of the camera-mode loop and the time spent per stage."""
     totals: dict[str, float] = defaultdict(float)
     world = fig6_world(0)
@@ -63,7 +62,7 @@ def closed_loop(size: tuple[int, int], ekm: ExtendedKohonenMap) -> tuple[float, 
         setattr(rig.driver, name, timed(totals, "serial", getattr(rig.driver, name)))
     steering.choose = timed(totals, "ekm", steering.choose)
     steering.predict = timed(totals, "ekm", steering.predict)
-    steps = 0
+    steps: list[int] = []
     loop_s = 0.0
     with rig:
         for start, target in make_pairs(PAIRS, 0, (world.arena_w_mm, world.arena_h_mm)):
@@ -72,41 +71,39 @@ def closed_loop(size: tuple[int, int], ekm: ExtendedKohonenMap) -> tuple[float, 
             rig.clock.sleep(0.05)
             rig.tracker.reset()
             t0 = time.perf_counter()
-            steps += goto(rig, steering, None, GotoConfig()).steps
+            steps.append(goto(rig, steering, None, GotoConfig()).steps)
             loop_s += time.perf_counter() - t0
-    return loop_s / steps, {k: v / steps for k, v in totals.items()}, steps
+    n = sum(steps)
+    return loop_s / n, {k: v / n for k, v in totals.items()}, steps
 
 
-def bare_stages(size: tuple[int, int], ekm: ExtendedKohonenMap, n: int = 40) -> dict[str, float]:
-    """The same stages called directly, n times each: seconds per call."""
-    rig = emulated_rig(
-        fig6_world(0), camera_config=CameraConfig(width_px=size[0], height_px=size[1])
-    )
-    steering = EkmSteering(ekm)
-    out = {}
+def open_loop(size: tuple[int, int], steps_per_pair: list[int]) -> float:
+    """Seconds per step of the same sensing and acting without a controller (the baseline).
+
+    Same pairs, same number of steps each, same calls: a camera fix, a proximity read, a
+    speed command, ``dt`` of simulated time; the speeds are fixed instead of chosen.
+    """
+    world = fig6_world(0)
+    rig = emulated_rig(world, camera_config=CameraConfig(width_px=size[0], height_px=size[1]))
+    pairs = make_pairs(PAIRS, 0, (world.arena_w_mm, world.arena_h_mm))
+    total_s, total_steps = 0.0, 0
     with rig:
-        rig.world.target = Point(700.0, 400.0)
-        rig.world.set_pose(Pose(300.0, 300.0, 0.3))
-        frames = []
-        t0 = time.perf_counter()
-        for _ in range(n):
-            frames.append(rig.camera.read())
-        out["render"] = (time.perf_counter() - t0) / n
-        t0 = time.perf_counter()
-        for f in frames:
-            rig.tracker.track(f)
-        out["track"] = (time.perf_counter() - t0) / n
-        t0 = time.perf_counter()
-        for _ in range(n):
-            rig.driver.set_speed(3, 3)
-            rig.driver.read_proximity()
-        out["serial"] = (time.perf_counter() - t0) / n
-        t0 = time.perf_counter()
-        for i in range(n):
-            d = steering.choose(0.01 * i, 30.0)
-            steering.predict(WheelSpeeds.clipped(d.left, d.right))
-        out["ekm"] = (time.perf_counter() - t0) / n
-    return out
+        for (start, target), steps in zip(pairs, steps_per_pair, strict=True):
+            rig.world.set_pose(start)
+            rig.world.target = target
+            rig.clock.sleep(0.05)
+            rig.tracker.reset()
+            t0 = time.perf_counter()
+            for i in range(steps):
+                rig.observe()
+                rig.read_proximity()
+                rig.set_speeds(1 + i % 2, 1)
+                rig.clock.sleep(1.0)
+            rig.observe()
+            rig.stop()
+            total_s += time.perf_counter() - t0
+            total_steps += steps
+    return total_s / total_steps
 
 
 def main() -> int:
@@ -114,18 +111,18 @@ def main() -> int:
     ok = True
     for size in ((1280, 720), (640, 360)):
         step_s, stages, steps = closed_loop(size, ekm)
-        bare = bare_stages(size, ekm)
+        base_s = open_loop(size, steps)
         rest = step_s - sum(stages.values())
-        ratio = step_s / sum(bare.values())
-        print(f"camera {size[0]}x{size[1]}: {1 / step_s:.1f} closed-loop steps/s ({steps} steps)")
+        ratio = step_s / base_s
+        print(
+            f"camera {size[0]}x{size[1]}: {1 / step_s:.1f} closed-loop steps/s "
+            f"({sum(steps)} steps over {PAIRS} pairs); open loop {1 / base_s:.1f} steps/s"
+        )
         for stage in ("render", "track", "ekm", "serial"):
             share = stages.get(stage, 0.0) / step_s
-            print(
-                f"  {stage:7s} {stages.get(stage, 0.0) * 1e3:7.2f} ms/step  {share:6.1%}"
-                f"   bare {bare[stage] * 1e3:7.2f} ms"
-            )
-        print(f"  {'loop':7s} {rest * 1e3:7.2f} ms/step  {rest / step_s:6.1%}")
-        print(f"  closed-loop step / sum of bare stages = {ratio:.2f} (target <= {MAX_OVERHEAD})")
+            print(f"  {stage:7s} {stages.get(stage, 0.0) * 1e3:7.2f} ms/step  {share:6.1%}")
+        print(f"  {'loop':7s} {rest * 1e3:7.2f} ms/step  {rest / step_s:6.1%}   (the controller)")
+        print(f"  closed-loop step / open-loop step = {ratio:.2f} (target <= {MAX_OVERHEAD})")
         ok &= ratio <= MAX_OVERHEAD
     return 0 if ok else 1
 
