@@ -347,7 +347,7 @@ class Khepera:
         try:
             self.connect()
         except BaseException:
-            self._close(suppress=True)
+            self._close(suppress=True, answered=False)
             raise
         return self
 
@@ -785,18 +785,23 @@ class Khepera:
 
     # --- safety ---
 
-    def _close(self, *, suppress: bool) -> None:
+    def _close(self, *, suppress: bool, answered: bool = True) -> None:
+        """Stop (if ``stop_on_exit``) and release the port; after a failed connect
+        (``answered=False``) ``D,0,0`` is sent once: nothing answered the retries already."""
         with self._lock:
             if self._closed:
                 return
             self._closed = True
             stop_error: BaseException | None = None
             try:
-                if self.stop_on_exit and self.is_open:
+                if self.stop_on_exit and self.is_open and answered:
                     self.stop()
+                elif self.stop_on_exit and self.is_open:
+                    self._transact(self._stop_line(), "D", 1)
             except KheperaError as e:
                 stop_error = e
-                log.error("could not stop the motors on %s: %s", self.port_name, e)
+                level = logging.ERROR if answered else logging.INFO
+                log.log(level, "could not stop the motors on %s: %s", self.port_name, e)
             finally:
                 self._guard.uninstall()
                 self._close_port()
@@ -822,17 +827,19 @@ class Khepera:
         reconnect, self.reconnect = self.reconnect, False
         try:
             if self.is_open:
-                line = protocol.encode_command("D", 0, 0, terminator=self.terminator)
-                self._transact(line, "D", 2)
+                self._transact(self._stop_line(), "D", 2)
         finally:
             self.reconnect = reconnect
             self._lock.release()
+
+    def _stop_line(self) -> bytes:
+        return protocol.encode_command("D", 0, 0, terminator=self.terminator)
 
     def _write_stop_anyway(self) -> None:
         """The line is held by a stuck transaction: put ``D,0,0`` on the wire regardless."""
         port = self._port
         if port is not None and port.is_open:
-            port.write(protocol.encode_command("D", 0, 0, terminator=self.terminator))
+            port.write(self._stop_line())
             log.warning("line busy: sent D,0,0 to %s without waiting for its reply", self.port_name)
 
     # --- bookkeeping ---

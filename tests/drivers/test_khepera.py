@@ -218,6 +218,14 @@ def test_connect_without_a_robot_explains_the_baud_rate(peer):
         pass
 
 
+def test_a_failed_connect_sends_one_stop_and_logs_no_error(peer, caplog):
+    peer.respond = lambda line: b""
+    with pytest.raises(ReplyTimeout, match="after 3 attempts"), fast(peer.path, retries=2):
+        pass
+    assert peer.commands.count("D,0,0") == 1 and peer.commands[-1] == "D,0,0"
+    assert not [r for r in caplog.records if r.levelno >= logging.ERROR]
+
+
 # --- faults ---------------------------------------------------------------------------------
 
 
