@@ -174,20 +174,29 @@ class GotoConfig:
     """How the go-to-target loop runs and when it stops."""
 
     mode: str = "camera"
+    """camera (a fix every step), blind (one fix at the start) or every:K."""
     dt_s: float = 1.0
     arrival_mm: float = 10.0
+    """Arrived when the believed distance is below this: about the map's smallest step."""
     max_steps: int = 150
     heading_rule: str = "phi"
+    """phi (the paper: turn by the bearing) or 2phi (the arc that ends at the target)."""
     max_lost: int = 3
+    """Fixes in a row without the robot before the safety stop."""
     wall_proximity: int = 1000
+    """Front proximity reading that stops the robot (0 = off)."""
     adapt: bool = False
     adapt_error_mm: float = 5.0
     adapt_error_rad: float = 0.1
+    """Per dead-reckoned step, a fix this far from the belief counts as a wrong prediction."""
     adapt_trigger: int = 3
+    """Dead-reckoned steps of wrong predictions in a row that switch adaptation on."""
     adapt_ok_mm: float = 4.0
     adapt_ok_rad: float = 0.05
     adapt_settle: int = 3
+    """Steps in a row predicted within the ok bounds that switch adaptation off again."""
     pivot_mm: float = 26.5
+    """Half the axle: radius of the sharpest turn (one wheel stopped); 0 disables the guard."""
     pivot_patience: int = 3
 
     def __post_init__(self) -> None:
