@@ -34,6 +34,7 @@ from types import TracebackType
 import serial
 
 from drivers import protocol
+from drivers.protocol import BAUD_RATES
 from drivers.safety import StopGuard
 from khepera_hil.clock import Clock
 from khepera_hil.robot import LinkError, WheelSpeeds
@@ -41,7 +42,6 @@ from khepera_hil.robot import LinkError, WheelSpeeds
 log = logging.getLogger(__name__)
 traffic_log = logging.getLogger("khepera_hil.traffic")
 
-BAUD_RATES = (9600, 19200, 38400, 57600, 115200)
 """Khepera I running modes 1/2/3 give 9600/19200/38400; the Khepera II adds 57600 and 115200."""
 TERMINATORS = (b"\n", b"\r", b"\r\n")
 BITS_PER_CHAR = 11

@@ -18,6 +18,8 @@ BANNER_LINES = (
 COMMAND_NOT_FOUND = "Command not found"
 PROTOCOL_ERROR = "Protocol error"
 REPLY_TERMINATOR = b"\r\n"
+BAUD_RATES = (9600, 19200, 38400, 57600, 115200)
+"""Rates a Khepera runs at: modes 1-3 of the Khepera I, plus 57600 and 115200 on the Khepera II."""
 MAX_LINE = 64
 """Longest command line a device accepts (the ROM's buffer is small)."""
 

@@ -18,6 +18,7 @@ from typing import Protocol
 
 from drivers.protocol import (
     BANNER_LINES,
+    BAUD_RATES,
     COMMAND_NOT_FOUND,
     COMMANDS,
     MAX_LINE,
@@ -38,7 +39,6 @@ POSITION_PID_RESET = (3000, 20, 4000)
 PROFILE_RESET = (20, 64, 20, 64)
 BUS_SIZE = 64
 LED_COUNT = 2
-SERIAL_BAUDS = (9600, 19200, 38400, 57600, 115200)
 
 Turret = Callable[[str], str]
 """An extension turret: takes the nested command text, returns its reply text."""
@@ -212,7 +212,7 @@ class KheperaDevice:
         return encode_error(COMMAND_NOT_FOUND)
 
     def _tool_serial(self, args: list[str]) -> bytes:
-        if len(args) != 1 or not args[0].isdigit() or int(args[0]) not in SERIAL_BAUDS:
+        if len(args) != 1 or not args[0].isdigit() or int(args[0]) not in BAUD_RATES:
             return encode_error()
         baud = int(args[0])
         if self.on_serial is not None:

@@ -6,12 +6,13 @@ import argparse
 import json
 import sys
 
+from drivers.protocol import BAUD_RATES
+
 DESCRIPTION = (
     "Connect to a Khepera I/II on a serial port (or any pyserial URL, or the emulator's pty), "
     "check it speaks the Khepera I/II protocol, and print its software versions, wheel speeds, "
     "position counters, proximity and ambient-light readings. The motors are left stopped."
 )
-BAUD_RATES = (9600, 19200, 38400, 57600, 115200)  # drivers.khepera.BAUD_RATES; kept light here
 
 
 def register(subparsers) -> None:

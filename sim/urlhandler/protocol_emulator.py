@@ -16,6 +16,7 @@ import urllib.parse
 
 from serial.serialutil import LF, PortNotOpenError, SerialBase, SerialException, Timeout
 
+from drivers.protocol import BAUD_RATES
 from sim import urlhandler
 from sim.link import DeviceLink
 
@@ -23,7 +24,7 @@ from sim.link import DeviceLink
 class Serial(SerialBase):
     """A pyserial port whose far end is a registered :class:`~sim.link.DeviceLink`."""
 
-    BAUDRATES = (9600, 19200, 38400, 57600, 115200)
+    BAUDRATES = BAUD_RATES
 
     def __init__(self, *args, **kwargs) -> None:
         self._link: DeviceLink | None = None
