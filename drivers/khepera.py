@@ -885,4 +885,9 @@ def _open_message(port: str, e: BaseException) -> str:
         hint = " (join the port's group, e.g. `sudo usermod -aG dialout $USER`, and log in again)"
     elif "lock" in text.lower() or "busy" in text.lower():
         hint = " (another program has the port open)"
+    elif port.startswith("emulator://"):
+        hint = (
+            " (emulator:// ports live only inside the process that made the Emulator; from"
+            " another process open the pty path that `khepera-hil emulate` prints)"
+        )
     return f"cannot open serial port {port}: {text}{hint}"

@@ -556,3 +556,10 @@ def test_replies_with_any_line_ending_are_accepted(ending):
     assert k.read_position() == (1, 2)
     assert k.read_position() == (3, 4)
     assert k.stats.errors == 0
+
+
+def test_an_emulator_url_from_another_process_says_where_to_look():
+    from drivers.khepera import Khepera, PortError
+
+    with pytest.raises(PortError, match="khepera-hil emulate"):
+        Khepera("emulator://nobody-registered-this", stop_on_exit=False).connect()
