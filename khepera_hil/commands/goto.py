@@ -154,7 +154,7 @@ def run(args: argparse.Namespace) -> int:
         if args.target is not None and getattr(robot, "world", None) is not None:
             robot.world.target = args.target
         result = goto(robot, steering, args.target, config)
-        final = robot.observe()
+        final = final_observation(robot)
         summary = summarise(result, final)
         robot.recorder.log_summary(summary)
     if args.adapt and args.save_model:
@@ -164,6 +164,15 @@ def run(args: argparse.Namespace) -> int:
     else:
         print(describe(summary))
     return 0 if result.arrived else 1
+
+
+def final_observation(robot, tries: int = 3):
+    """Where the camera sees the robot at the end (a few frames, since one may miss it)."""
+    for _ in range(tries):
+        obs = robot.observe()
+        if obs.ok:
+            return obs
+    return obs
 
 
 def summarise(result, final) -> dict:
