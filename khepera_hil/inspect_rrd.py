@@ -367,11 +367,17 @@ def summarize(data: RecordingData) -> RunSummary:
 
 
 def _path(data: RecordingData) -> tuple[str | None, float | None, tuple | None]:
-    """Pose source (truth, else camera, else believed), its path length and final pose."""
+    """Pose source (truth, else camera, else believed), its path length and final pose.
+
+    With several trials in one recording, the robot's placement between them is no path.
+    """
+    trial_starts = data.scalars("trial")[0]
     for kind in POSE_KINDS:
-        _, poses = data.poses(kind)
+        steps, poses = data.poses(kind)
         if len(poses):
-            length = float(np.sum(np.hypot(*np.diff(poses[:, :2], axis=0).T)))
+            hops = np.hypot(*np.diff(poses[:, :2], axis=0).T)
+            placed = np.isin(steps[1:], trial_starts)
+            length = float(np.sum(hops[~placed]))
             return kind, length, tuple(float(v) for v in poses[-1])
     return None, None, None
 

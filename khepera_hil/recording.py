@@ -337,6 +337,16 @@ class Recorder:
             if self._path_dirty and step % self.config.path_every_steps == 0:
                 self._log_paths()
 
+    def new_trial(self, index: int) -> None:
+        """A new trial on the same robot starts at this step: its trajectories start afresh."""
+        if self._stream is None:
+            return
+        with self._lock:
+            if self._path_dirty:
+                self._log_paths()
+            self._paths.clear()
+            self._row("trial", (self._rr.Scalars,), scalars=float(index))
+
     def _now(self) -> None:
         """Set the stream's stateful time for a row-wise ``log`` (once per step)."""
         if not self._time_set:

@@ -59,6 +59,7 @@ class Rig(Robot):
         self._closed = False
         self._step = -1
         self._episode_base = 0
+        self._trials = 0
         driver.add_listener(self.recorder.log_serial)
 
     @property
@@ -71,10 +72,14 @@ class Rig(Robot):
         A controller that starts again from step 0 (the next trial on the same robot) carries on
         the recording's ``step`` timeline instead of writing over the previous trial.
         """
-        if step == 0 and self._step >= 0:
+        new_trial = step == 0 and self._step >= 0
+        if new_trial:
             self._episode_base = self._step + 1
+            self._trials += 1
         self._step = self._episode_base + step
         self.recorder.set_step(self._step, self._clock.now())
+        if new_trial:
+            self.recorder.new_trial(self._trials)
         if self.world is not None:
             self.recorder.log_pose("truth", self.world.pose())
 

@@ -66,3 +66,23 @@ def test_dropped_frame_is_an_observation_not_a_crash(rig):
     obs = rig.observe()
     assert obs.status is TrackingStatus.NO_FRAME and "cable pulled" in obs.detail
     assert obs.robot is None
+
+
+def test_trials_on_one_robot_carry_the_step_timeline_on_and_placements_are_no_path(tmp_path):
+    from khepera_hil.inspect_rrd import read_recording, summarize
+    from khepera_hil.recording import Recorder
+
+    path = tmp_path / "trials.rrd"
+    rig = emulated_rig(camera_config=SMALL, recorder=Recorder.open("trials", path=path))
+    with rig:
+        for start in (Pose(200.0, 450.0, 0.0), Pose(600.0, 200.0, 0.0)):
+            rig.world.set_pose(start)
+            for step in range(3):
+                rig.mark_step(step)
+                rig.set_speeds(5, 5)
+                rig.clock.sleep(1.0)
+            rig.mark_step(3)
+            rig.stop()
+    summary = summarize(read_recording(path))
+    assert (summary.first_step, summary.last_step) == (0, 7)
+    assert summary.path_length_mm == pytest.approx(2 * 3 * 40.0, rel=0.05)
