@@ -13,6 +13,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from khepera_hil.argtypes import pixel_size
 from khepera_hil.clock import SimClock, WallClock
 from khepera_hil.recording import Recorder, add_recording_args
 from khepera_hil.rig import Rig
@@ -46,7 +47,8 @@ def add_robot_args(parser: argparse.ArgumentParser, *, recording: bool = True) -
     g.add_argument("--seed", type=int, default=0, help="emulator seed (default 0)")
     g.add_argument(
         "--camera-size",
-        default="1280x720",
+        type=pixel_size,
+        default=(1280, 720),
         metavar="WxH",
         help="emulator camera resolution in pixels (default 1280x720)",
     )
@@ -62,12 +64,11 @@ def check_robot_args(parser: argparse.ArgumentParser, args: argparse.Namespace) 
         parser.error("say which robot: --port PORT --camera SRC, or --emulator [WORLD]")
     if args.port and not args.camera:
         parser.error("--port needs --camera SRC (the overhead camera)")
-    try:
-        _camera_size(args.camera_size)
-        if args.arena:
+    if args.arena:
+        try:
             _layout(args)
-    except ValueError as e:
-        parser.error(str(e))
+        except ValueError as e:
+            parser.error(str(e))
 
 
 def open_robot(args: argparse.Namespace, run_name: str) -> Rig:
@@ -139,7 +140,7 @@ def _emulated_from_args(args: argparse.Namespace, recorder: Recorder) -> Rig:
     from sim.world import load_world
 
     world = load_world(None if args.emulator == DEFAULT_WORLD else args.emulator)
-    w, h = _camera_size(args.camera_size)
+    w, h = args.camera_size
     return emulated_rig(
         world,
         seed=args.seed,
@@ -173,15 +174,6 @@ def _layout(args: argparse.Namespace) -> MarkerLayout:
 
     layout = MarkerLayout.load(args.layout) if args.layout else MarkerLayout()
     return layout.with_arena(args.arena) if args.arena else layout
-
-
-def _camera_size(spec: str) -> tuple[int, int]:
-    w, _, h = spec.lower().partition("x")
-    if not (w.isdigit() and h.isdigit()) or int(w) < 16 or int(h) < 16:
-        raise ValueError(
-            f"--camera-size must be WIDTHxHEIGHT in pixels, like 1280x720; got {spec!r}"
-        )
-    return int(w), int(h)
 
 
 @contextlib.contextmanager

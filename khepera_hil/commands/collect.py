@@ -6,7 +6,7 @@ import argparse
 import sys
 from typing import Any
 
-from khepera_hil.commands.goto import nonnegative_int, positive_float
+from khepera_hil.argtypes import nonnegative_int, positive_float
 
 
 def register(subparsers: Any) -> None:

@@ -8,7 +8,7 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any
 
-from khepera_hil.commands.train import positive_int
+from khepera_hil.argtypes import positive_int
 
 DEMO_EXAMPLES = 1000
 DEMO_PAIRS = 5

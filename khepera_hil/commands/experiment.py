@@ -6,7 +6,7 @@ import argparse
 import json
 from typing import Any
 
-from khepera_hil.commands.goto import nonnegative_int, positive_float
+from khepera_hil.argtypes import nonnegative_int, pixel_size, positive_float, positive_int
 
 FIGURES = ("fig6", "fig4", "fig7")
 
@@ -39,7 +39,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--seed", type=nonnegative_int, default=0, help="seed of everything (0)")
     p.add_argument(
         "--camera-size",
-        type=size_arg,
+        type=pixel_size,
         default=(1280, 720),
         metavar="WxH",
         help="synthetic camera resolution (1280x720)",
@@ -53,22 +53,6 @@ def register(subparsers: Any) -> None:
     p.add_argument("--delta", type=positive_float, default=20.0, help="fig7 distance per step")
     p.add_argument("--json", action="store_true", help="also print the results as JSON")
     p.set_defaults(func=run, parser=p)
-
-
-def positive_int(text: str) -> int:
-    value = nonnegative_int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{value} must be >= 1")
-    return value
-
-
-def size_arg(text: str) -> tuple[int, int]:
-    w, _, h = text.lower().partition("x")
-    if not (w.isdigit() and h.isdigit()) or int(w) < 16 or int(h) < 16:
-        raise argparse.ArgumentTypeError(
-            f"size must be WIDTHxHEIGHT pixels, like 960x540: {text!r}"
-        )
-    return int(w), int(h)
 
 
 def run(args: argparse.Namespace) -> int:

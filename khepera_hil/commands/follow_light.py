@@ -6,7 +6,8 @@ import argparse
 import json
 from typing import Any
 
-from khepera_hil.commands.goto import nonnegative_int, positive_float, steering_from_args
+from khepera_hil.argtypes import nonnegative_int, positive_float
+from khepera_hil.commands.goto import steering_from_args
 
 
 def register(subparsers: Any) -> None:

@@ -6,6 +6,8 @@ import argparse
 import json
 from typing import Any
 
+from khepera_hil.argtypes import nonnegative_int, positive_float
+
 
 def register(subparsers: Any) -> None:
     from khepera_hil.connect import add_robot_args
@@ -98,26 +100,6 @@ def mode_arg(text: str) -> str:
     except ValueError as e:
         raise argparse.ArgumentTypeError(str(e)) from None
     return text
-
-
-def positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"{value} must be positive")
-    return value
-
-
-def nonnegative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"{value} must be >= 0")
-    return value
 
 
 def steering_from_args(args: argparse.Namespace, dt_s: float):

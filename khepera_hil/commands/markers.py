@@ -7,6 +7,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from khepera_hil.argtypes import ranged
+
 SHEET_KINDS = (".png", ".pdf")
 
 
@@ -55,15 +57,8 @@ def arena_spec(text: str) -> str:
     return text
 
 
-def dpi_value(text: str) -> int:
-    """A print resolution, 72..2400 dots per inch."""
-    try:
-        dpi = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
-    if not 72 <= dpi <= 2400:
-        raise argparse.ArgumentTypeError(f"{dpi} must be between 72 and 2400")
-    return dpi
+dpi_value = ranged(int, lambda v: 72 <= v <= 2400, "between 72 and 2400")
+"""A print resolution in dots per inch."""
 
 
 def run(args: argparse.Namespace) -> int:

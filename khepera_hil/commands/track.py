@@ -8,7 +8,7 @@ import math
 import sys
 from typing import Any
 
-from khepera_hil.commands.train import positive_int
+from khepera_hil.argtypes import positive_int
 
 
 def register(subparsers: Any) -> None:

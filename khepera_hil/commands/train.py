@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Callable
 from typing import Any
+
+from khepera_hil.argtypes import fraction, positive_int
 
 DEFAULT_GRID = "6x6"
 
@@ -29,7 +30,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--init", choices=("random", "grid"), default="random", help="initialisation")
     p.add_argument(
         "--holdout",
-        type=holdout_fraction,
+        type=fraction,
         default=0.1,
         help="share of examples held out to measure the forward error (0.1; 0 = train on all)",
     )
@@ -46,25 +47,6 @@ def parse_grid(text: str) -> tuple[int, int]:
     if rows < 1 or cols < 1 or rows * cols < 2:
         raise argparse.ArgumentTypeError(f"grid {text!r} needs at least 2 neurons")
     return rows, cols
-
-
-def _ranged(kind: type, ok: Callable[[Any], bool], rule: str) -> Callable[[str], Any]:
-    """An argparse type: ``kind(text)`` that must satisfy ``ok``, else an argparse error."""
-
-    def parse(text: str) -> Any:
-        try:
-            value = kind(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r} is not {kind.__name__}") from None
-        if not ok(value):
-            raise argparse.ArgumentTypeError(f"{value} must be {rule}")
-        return value
-
-    return parse
-
-
-positive_int = _ranged(int, lambda v: v >= 1, ">= 1")
-holdout_fraction = _ranged(float, lambda v: 0.0 <= v < 1.0, "in [0, 1)")
 
 
 def run(args: argparse.Namespace) -> int:

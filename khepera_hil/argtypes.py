@@ -1,0 +1,42 @@
+"""Argument types shared by the commands: each parses a string or raises an argparse error."""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Callable
+from typing import Any
+
+
+def ranged(kind: type, ok: Callable[[Any], bool], rule: str) -> Callable[[str], Any]:
+    """An argparse type: ``kind(text)`` that must satisfy ``ok``, else an error naming ``rule``."""
+
+    def parse(text: str) -> Any:
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not {_noun(kind)}") from None
+        if not ok(value):
+            raise argparse.ArgumentTypeError(f"{value} must be {rule}")
+        return value
+
+    return parse
+
+
+positive_int = ranged(int, lambda v: v >= 1, ">= 1")
+nonnegative_int = ranged(int, lambda v: v >= 0, ">= 0")
+positive_float = ranged(float, lambda v: v > 0, "positive")
+fraction = ranged(float, lambda v: 0.0 <= v < 1.0, "in [0, 1)")
+
+
+def pixel_size(text: str) -> tuple[int, int]:
+    """'1280x720' -> (1280, 720): an image size in pixels, at least 16 x 16."""
+    w, _, h = text.lower().partition("x")
+    if not (w.isdigit() and h.isdigit()) or int(w) < 16 or int(h) < 16:
+        raise argparse.ArgumentTypeError(
+            f"size must be WIDTHxHEIGHT in pixels (at least 16x16), like 1280x720; got {text!r}"
+        )
+    return int(w), int(h)
+
+
+def _noun(kind: type) -> str:
+    return {int: "a whole number", float: "a number"}.get(kind, kind.__name__)
