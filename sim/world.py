@@ -404,6 +404,7 @@ class World:
                 raise ValueError(f"pose {pose} puts the robot into a wall or obstacle")
             self._pose = Pose(pose.x_mm, pose.y_mm, wrap_angle(pose.theta_rad))
             self._in_contact = False
+            self._cache.clear()  # a robot put down somewhere else reads its new surroundings
 
     def clearance_mm(self, point: Point) -> float:
         """Gap from the body's edge to the nearest wall or obstacle, the robot at ``point``."""

@@ -610,3 +610,13 @@ def test_bad_world_files_say_what_is_wrong(tmp_path: Path, text: str, words: lis
 def test_a_missing_world_file_is_a_value_error(tmp_path: Path):
     with pytest.raises(ValueError, match="cannot read world file"):
         load_world(tmp_path / "nope.toml")
+
+
+def test_sensors_read_the_new_place_right_after_a_teleport():
+    from khepera_hil.clock import SimClock
+    from sim.world import World, WorldConfig
+
+    world = World(WorldConfig(), SimClock())
+    assert max(world.proximity()) < 100  # the middle of an empty arena
+    world.set_pose(Pose(30.0, 375.0, math.pi))  # facing the left wall, 2.5 mm from it
+    assert max(world.proximity()) > 900
