@@ -14,7 +14,7 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
-from khepera_hil.control import FRONT_SENSORS, Steering, stop_safely
+from khepera_hil.control import FRONT_SENSORS, Steering, record_decision, stop_safely
 from khepera_hil.robot import SENSOR_ANGLES_RAD, LinkError, Robot, WheelSpeeds
 
 log = logging.getLogger(__name__)
@@ -136,20 +136,14 @@ def _one_step(robot: Robot, steering: Steering, c: FollowConfig, step: int, resu
     bearing = light_bearing(ambient, c.dark_level)
     heading = bearing if bearing is not None else 0.0
     away = None
-    proximity = None
     if c.avoid_proximity:
-        proximity = robot.read_proximity()
-        away = avoid_bearing(proximity, c.avoid_proximity)
+        away = avoid_bearing(robot.read_proximity(), c.avoid_proximity)
         if away is not None:
             heading = away
     result.dark_steps += bearing is None
     result.avoid_steps += away is not None
     decision = steering.choose(heading, c.delta_mm)
     sent = robot.set_speeds(decision.left, decision.right)
-    if recorder is not None:
-        recorder.log_sensors(proximity or (), ambient)
-        ekm = getattr(steering, "ekm", None)
-        if ekm is not None and decision.winner is not None:
-            recorder.log_ekm_decision(decision.winner, ekm.fan_in, ekm.fan_out, decision.query)
+    record_decision(recorder, steering, decision)
     robot.clock.sleep(c.dt_s)
     return FollowStep(step, robot.clock.now(), bearing, away is not None, sent, decision.winner)

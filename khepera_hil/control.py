@@ -331,6 +331,8 @@ class _GotoLoop:
         self.since_fix = self.lost = self.inside = 0
         self.sent = WheelSpeeds(0, 0)
         self.sightings: list[Point] = []
+        self.mapped = 0
+        """Online examples the map had learned when its Figure 4 view was last recorded."""
 
     def run(self) -> None:
         c, r = self.c, self.result
@@ -367,7 +369,14 @@ class _GotoLoop:
         r.believed = self.believed
         if self.adapter is not None:
             r.adapt_switches, r.learned = self.adapter.switches, self.adapter.learned
+            self._record_adapted_map()
         _event(self.recorder, f"goto stopped: {r.reason} after {r.steps} steps")
+
+    def _record_adapted_map(self) -> None:
+        """Record the map again once online learning has changed it."""
+        if self.adapter is not None and self.adapter.learned != self.mapped:
+            record_map(self.recorder, self.steering)
+            self.mapped = self.adapter.learned
 
     def _fix_due(self, step: int) -> bool:
         if step == 0 or (self.adapter is not None and self.adapter.active):
@@ -403,6 +412,8 @@ class _GotoLoop:
                 fix, self.believed, self.last_fix, self.since_fix, self.sent
             )
             _event(self.recorder, message)
+            if not self.adapter.active:
+                self._record_adapted_map()
         self.believed, self.last_fix, self.since_fix, self.lost = fix, fix, 0, 0
 
     def _drive(self, step: int, theta: float, rho: float, fix: Pose | None, goal: Point) -> None:
@@ -459,6 +470,13 @@ def stop_safely(robot: Robot) -> None:
         log.warning("could not stop the robot: %s", e)
 
 
+def record_map(recorder: Any, steering: Steering) -> None:
+    """Record the steering map's Figure 4 view when an EKM steers (the analytic model has none)."""
+    ekm = getattr(steering, "ekm", None)
+    if recorder is not None and ekm is not None:
+        recorder.log_ekm_map(ekm)
+
+
 def _event(recorder: Any, message: str | None) -> None:
     if message:
         log.info(message)
@@ -471,6 +489,11 @@ def _log_step(recorder: Any, steering: Steering, d: Decision, believed: Pose, go
         return
     recorder.log_pose("believed", believed)
     recorder.log_target(goal)
+    record_decision(recorder, steering, d)
+
+
+def record_decision(recorder: Any, steering: Steering, d: Decision) -> None:
+    """Record the winner neuron, its weights and the query of an EKM decision."""
     ekm = getattr(steering, "ekm", None)
-    if ekm is not None and d.winner is not None:
+    if recorder is not None and ekm is not None and d.winner is not None:
         recorder.log_ekm_decision(d.winner, ekm.fan_in, ekm.fan_out, d.query)

@@ -56,6 +56,7 @@ def register(subparsers: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     from khepera_hil.behaviours import FollowConfig, follow_light
     from khepera_hil.connect import check_robot_args, open_robot
+    from khepera_hil.control import record_map
 
     if args.duration is None and args.max_steps is None and not args.json:
         print("follow-light: running until Ctrl-C (give --duration or --max-steps to stop)")
@@ -70,6 +71,7 @@ def run(args: argparse.Namespace) -> int:
         avoid_proximity=args.avoid,
     )
     with open_robot(args, "follow-light") as robot:
+        record_map(robot.recorder, steering)
         result = follow_light(robot, steering, config)
         summary = {
             "reason": result.reason,

@@ -116,7 +116,7 @@ def steering_from_args(args: argparse.Namespace, dt_s: float):
 
 def run(args: argparse.Namespace) -> int:
     from khepera_hil.connect import check_robot_args, open_robot
-    from khepera_hil.control import GotoConfig, goto
+    from khepera_hil.control import GotoConfig, goto, record_map
 
     if args.save_model and not args.adapt:
         args.parser.error("--save-model needs --adapt")
@@ -133,6 +133,7 @@ def run(args: argparse.Namespace) -> int:
         adapt=args.adapt,
     )
     with open_robot(args, "goto") as robot:
+        record_map(robot.recorder, steering)
         if args.target is not None and getattr(robot, "world", None) is not None:
             robot.world.target = args.target
         result = goto(robot, steering, args.target, config)

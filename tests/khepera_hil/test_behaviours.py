@@ -83,3 +83,26 @@ def test_bad_follow_config_is_refused():
         FollowConfig(delta_mm=0)
     with pytest.raises(ValueError, match="duration"):
         FollowConfig(duration_s=-1)
+
+
+def test_sensor_values_reach_the_recording_once_per_step(steering, tmp_path):
+    from khepera_hil.connect import emulated_rig
+    from khepera_hil.inspect_rrd import read_recording
+    from khepera_hil.recording import Recorder
+    from sim.camera import CameraConfig
+
+    path = tmp_path / "follow.rrd"
+    recorder = Recorder.open("follow-light", path=path)
+    rig = emulated_rig(recorder=recorder, camera_config=CameraConfig(width_px=320, height_px=240))
+    read = {"ambient": [], "proximity": []}
+    for kind in read:
+        reader = getattr(rig, f"read_{kind}")
+        setattr(rig, f"read_{kind}", lambda r=reader, k=kind: read[k].append(r()) or read[k][-1])
+    with rig:
+        result = follow_light(rig, steering, FollowConfig(max_steps=6, avoid_proximity=300))
+    data = read_recording(path)
+    for kind, values in read.items():
+        steps, logged = data.scalars(f"sensors/{kind}")
+        assert len(values) == result.steps == 6
+        assert list(steps) == list(range(6))  # one row per step: nothing logged twice
+        assert logged.tolist() == [list(map(float, v)) for v in values]

@@ -167,3 +167,32 @@ def test_each_step_reports_query_winner_speeds_and_belief(ekm):
     assert first.winner is not None and 0 <= first.winner < 36
     assert first.sent == WheelSpeeds.clipped(*ekm.fan_in[first.winner])
     assert first.fix is not None
+
+
+class MapSpy:
+    """A recorder that keeps a copy of each map it is given and ignores everything else."""
+
+    def __init__(self) -> None:
+        self.maps: list[np.ndarray] = []
+
+    def log_ekm_map(self, ekm) -> None:
+        self.maps.append(np.array(ekm.fan_out))
+
+    def __getattr__(self, name):
+        return lambda *args, **kwargs: None
+
+
+def test_the_adapted_map_is_recorded_again_and_an_unchanged_one_is_not():
+    ekm = trained_map(seed=1)
+    original = np.array(ekm.fan_out)
+    robot = KinematicRobot(pose=START, wheel_factor=(0.5, 1.0), seed=3)
+    robot.recorder = spy = MapSpy()
+    result = goto(robot, EkmSteering(ekm), TARGET, GotoConfig(mode="every:5", adapt=True))
+    assert result.learned >= 3 and spy.maps
+    assert not np.allclose(spy.maps[-1], original)
+    assert np.array_equal(spy.maps[-1], ekm.fan_out)  # the last one recorded is the final map
+
+    robot = KinematicRobot(pose=START, seed=3)
+    robot.recorder = spy = MapSpy()
+    result = goto(robot, EkmSteering(trained_map()), TARGET, GotoConfig(adapt=True))
+    assert result.arrived and result.learned == 0 and spy.maps == []
