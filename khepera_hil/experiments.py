@@ -27,7 +27,14 @@ import numpy as np
 
 from khepera_hil.behaviours import AVOID_PROXIMITY, FollowConfig, follow_light
 from khepera_hil.collect import CollectConfig, collect
-from khepera_hil.control import AnalyticSteering, EkmSteering, GotoConfig, Steering, goto
+from khepera_hil.control import (
+    AnalyticSteering,
+    EkmSteering,
+    GotoConfig,
+    Steering,
+    goto,
+    record_map,
+)
 from khepera_hil.robot import Point, Pose
 
 Progress = Callable[[str], None]
@@ -241,8 +248,7 @@ def run_condition(
     runs = []
     t0 = time.perf_counter()
     with emulated(world, config, name=f"fig6-{name}") as rig:
-        if condition.steering == "ekm":
-            rig.recorder.log_ekm_map(ekm)
+        record_map(rig.recorder, steering)
         for start, target in pairs:
             runs.append(_drive_pair(rig, steering, goto_config, start, target))
     if progress:
@@ -708,6 +714,18 @@ def plot_fig7(world, paths: list[list[Point]], moving: list[tuple[Point, Point]]
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def describe_recordings(directory: Path, since: float = 0.0) -> str:
+    """The recordings written since ``since`` (epoch s) and how to look at one, for the terminal."""
+    files = [f for f in sorted(directory.glob("*.rrd")) if f.stat().st_mtime >= since]
+    if not files:
+        return f"recordings: none written in {directory}/"
+    return (
+        f"recordings: {len(files)} file{'s' * (len(files) > 1)} in {directory}/\n"
+        f"  look at one:   rerun {files[0]}\n"
+        f"  summarise it:  khepera-hil inspect {files[0]}"
+    )
 
 
 def default_workers() -> int:

@@ -116,11 +116,7 @@ def _summary(
         f"the lamp, {o['collisions']} collisions -> {out / 'fig7.png'}",
     ]
     if recordings is not None:
-        files = sorted(recordings.glob("*.rrd"))
-        lines += [
-            "",
-            f"recordings: {len(files)} files in {recordings}/",
-            f"  look at one:   rerun {files[0] if files else recordings / 'NAME.rrd'}",
-            f"  summarise it:  khepera-hil inspect {files[0] if files else 'FILE.rrd'}",
-        ]
+        from khepera_hil.experiments import describe_recordings
+
+        lines += ["", describe_recordings(recordings)]
     return "\n".join(lines)

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import time
+from pathlib import Path
 from typing import Any
 
 from khepera_hil.argtypes import nonnegative_int, pixel_size, positive_float, positive_int
@@ -51,28 +53,38 @@ def register(subparsers: Any) -> None:
         help="processes for the fig6 conditions (default: up to 2 cores)",
     )
     p.add_argument("--delta", type=positive_float, default=20.0, help="fig7 distance per step")
+    p.add_argument(
+        "--record-dir",
+        type=Path,
+        metavar="DIR",
+        help="where each run's rerun recording goes (default OUT/recordings)",
+    )
+    p.add_argument("--no-record", action="store_true", help="write no rerun recordings")
     p.add_argument("--json", action="store_true", help="also print the results as JSON")
     p.set_defaults(func=run, parser=p)
 
 
 def run(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
     from khepera_hil import experiments as ex
 
+    if args.no_record and args.record_dir:
+        args.parser.error("give either --record-dir or --no-record, not both")
     if args.model and args.figure == "fig6":
         args.parser.error("fig6 collects and trains its own map; --model is for fig4 and fig7")
     if args.model and not Path(args.model).exists():
         args.parser.error(f"--model {args.model} does not exist")
+    out = Path(args.out)
+    record_dir = None if args.no_record else args.record_dir or out / "recordings"
     config = ex.ExperimentConfig(
         seed=args.seed,
         pairs=args.pairs,
         examples=args.examples,
         camera_px=args.camera_size,
         workers=args.workers or ex.default_workers(),
+        record_dir=record_dir,
     )
     progress = ex.stderr_progress(f"experiment {args.figure}")
-    out = Path(args.out)
+    started = time.time()
     if args.figure == "fig6":
         result = ex.run_fig6(out, args.pairs, args.seed, config=config, progress=progress)
         print(ex.describe_fig6(result, out))
@@ -91,6 +103,8 @@ def run(args: argparse.Namespace) -> int:
             progress=progress,
         )
         print(ex.describe_fig7(result, out))
+    if record_dir is not None:
+        print(ex.describe_recordings(record_dir, since=started))
     if args.json:
         print(json.dumps(result, indent=2))
     return 0

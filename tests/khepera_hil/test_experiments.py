@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 
+import numpy as np
 import pytest
 
 from khepera_hil import experiments as ex
@@ -133,6 +134,7 @@ def test_shadowed_starts_cannot_see_the_lamp():
         (["goto", "--target", "1,2", "--emulator", "--no-record"], "--model is required"),
         (["follow-light", "--model", "m.npz", "--delta", "-3", "--emulator"], "must be positive"),
         (["collect", "--out", "d.csv", "--speeds", "5:0", "--emulator"], "LOW <= HIGH"),
+        (["experiment", "fig4", "--out", "x", "--record-dir", "r", "--no-record"], "not both"),
     ],
 )
 def test_command_argument_errors(argv, message, capsys, tmp_path, monkeypatch):
@@ -165,3 +167,80 @@ def test_collect_train_goto_from_the_command_line(tmp_path, capsys):
     assert summary["camera_distance_mm"] < 15.0
     assert main(["follow-light", "--model", str(model), "--max-steps", "5", *robot]) == 0
     assert "after 5 steps" in capsys.readouterr().out
+
+
+def test_goto_and_follow_light_record_the_map_they_steer_with(fig6, tmp_path, capsys):
+    from khepera_hil.ekm import ExtendedKohonenMap
+    from khepera_hil.inspect_rrd import read_recording
+
+    model = fig6[0] / "model.npz"
+    fan_in = ExtendedKohonenMap.load(model).fan_in
+    robot = ["--model", str(model), "--emulator", "--camera-size", "640x480"]
+    runs = {
+        "goto": ["goto", "--target", "600,400", "--max-steps", "4", *robot],
+        "follow-light": ["follow-light", "--max-steps", "3", *robot],
+    }
+    for name, argv in runs.items():
+        path = tmp_path / f"{name}.rrd"
+        main([*argv, "--rrd", str(path)])
+        neurons = read_recording(path).series["ekm/map/input/neurons"]
+        assert np.allclose(neurons.column("Points2D:positions")[0], fan_in), name
+        assert list(neurons.steps) == [0], name
+
+
+def test_experiment_command_records_its_runs_and_inspect_reads_one(fig6, tmp_path, capsys):
+    model = fig6[0] / "model.npz"
+    out = tmp_path / "fig7"
+    argv = ["experiment", "fig7", "--out", str(out), "--starts", "1", "--model", str(model)]
+    assert main([*argv, "--camera-size", "640x480"]) == 0
+    printed = capsys.readouterr().out
+    recordings = out / "recordings"
+    names = {p.stem for p in recordings.glob("*.rrd")}
+    assert names == {"fig7-obstacles", "fig7-obstacles-no-avoid", "fig7-moving-lamp"}
+    assert f"recordings: 3 files in {recordings}/" in printed
+    assert "khepera-hil inspect " in printed
+
+    assert main(["inspect", str(recordings / "fig7-moving-lamp.rrd"), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    moving = json.loads((out / "fig7.json").read_text())["moving_lamp"]
+    assert summary["complete"] and summary["run_name"] == "fig7-moving-lamp"
+    assert summary["last_step"] - summary["first_step"] + 1 == moving["steps"]
+    assert {"ekm/map/input", "sensors/ambient", "world/robot/truth"} <= set(summary["entities"])
+
+    elsewhere, quiet = tmp_path / "rec", tmp_path / "quiet"
+    assert (
+        main(
+            [
+                "experiment",
+                "fig4",
+                "--out",
+                str(tmp_path / "fig4"),
+                "--examples",
+                "20",
+                "--camera-size",
+                "640x480",
+                "--record-dir",
+                str(elsewhere),
+            ]
+        )
+        == 0
+    )
+    assert [p.name for p in elsewhere.glob("*.rrd")] == ["collect.rrd"]
+    assert f"recordings: 1 file in {elsewhere}/" in capsys.readouterr().out
+    assert (
+        main(
+            [
+                "experiment",
+                "fig4",
+                "--out",
+                str(quiet),
+                "--examples",
+                "20",
+                "--camera-size",
+                "640x480",
+                "--no-record",
+            ]
+        )
+        == 0
+    )
+    assert not (quiet / "recordings").exists() and "recordings" not in capsys.readouterr().out
