@@ -9,7 +9,8 @@ could not be read raises :class:`FrameDropped` — a frame is never silently rep
 from __future__ import annotations
 
 import glob
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 
 import cv2
@@ -47,9 +48,12 @@ class VideoCaptureSource(FrameSource):
         self.is_file = isinstance(spec, str) and Path(spec).is_file()
         self.clock = clock or WallClock()
         self.max_failures = max_failures
-        self._cap = cv2.VideoCapture(spec)
+        with _quiet_opencv():
+            self._cap = cv2.VideoCapture(spec)
         if not self._cap.isOpened():
-            raise CameraError(f"cannot open camera {spec!r}")
+            url = "://" in str(spec)
+            hint = ": nothing answers there, or it is not a video stream" if url else ""
+            raise CameraError(f"cannot open camera {spec!r}{hint}")
         if width_px:
             self._cap.set(cv2.CAP_PROP_FRAME_WIDTH, width_px)
         if height_px:
@@ -153,6 +157,19 @@ def open_source(spec: str | Sequence[str], *, clock: Clock | None = None) -> Fra
     raise CameraError(
         f"no camera {text!r}: give a device index (0), a video file, a URL, a folder or a glob"
     )
+
+
+@contextmanager
+def _quiet_opencv() -> Iterator[None]:
+    """OpenCV's own warnings off while opening (``can't open camera by index``): the
+    CameraError that follows says it in one line."""
+    log = cv2.utils.logging
+    level = log.getLogLevel()
+    log.setLogLevel(min(level, log.LOG_LEVEL_ERROR))
+    try:
+        yield
+    finally:
+        log.setLogLevel(level)
 
 
 def _same(a: np.ndarray, b: np.ndarray) -> bool:

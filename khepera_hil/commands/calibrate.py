@@ -6,7 +6,8 @@ import argparse
 import sys
 from typing import Any
 
-from khepera_hil.argtypes import positive_int
+from khepera_hil.argtypes import positive_float, positive_int
+from khepera_hil.commands.markers import sheet_path
 
 
 def register(subparsers: Any) -> None:
@@ -20,27 +21,70 @@ def register(subparsers: Any) -> None:
         ),
     )
     sub = p.add_subparsers(dest="calibrate_command", metavar="WHAT", required=True)
-    intr = sub.add_parser("intrinsics", help="fit intrinsics from board views")
-    intr.add_argument("--camera", metavar="SRC", required=True, help="device, file, URL, folder")
-    intr.add_argument("--out", metavar="FILE", required=True, help="intrinsics file (.yaml/.json)")
-    intr.add_argument("--frames", type=positive_int, default=25, metavar="N", help="views (25)")
+    intr = sub.add_parser(
+        "intrinsics",
+        help="fit intrinsics from board views",
+        description=(
+            "Read frames from the camera, keep those that show the ChArUco board (at least 8 "
+            "corners) from a new enough position, and once N views are kept (or the source "
+            "ends, or Ctrl-C) fit the camera matrix and lens distortion and save them. Each "
+            "frame's verdict is printed on stderr. Give the board options of your print."
+        ),
+    )
     intr.add_argument(
-        "--max-reads", type=positive_int, default=None, metavar="M", help="give up after M frames"
+        "--camera",
+        metavar="SRC",
+        required=True,
+        help="device index (0), video file, stream URL, folder or glob of images",
+    )
+    intr.add_argument(
+        "--out", metavar="FILE", required=True, help="intrinsics file (.yaml, .yml, .json, .xml)"
+    )
+    intr.add_argument(
+        "--frames", type=positive_int, default=25, metavar="N", help="views to keep (25)"
+    )
+    intr.add_argument(
+        "--max-reads",
+        type=positive_int,
+        default=None,
+        metavar="M",
+        help="stop reading after M frames and fit what was kept (default: no limit)",
     )
     _board_args(intr)
     intr.set_defaults(func=run_intrinsics)
-    board = sub.add_parser("board", help="write a ChArUco board image (.png or .pdf) to print")
-    board.add_argument("--out", metavar="FILE", required=True, help="board.png or board.pdf")
-    board.add_argument("--dpi", type=positive_int, default=300, help="print resolution (300)")
+    board = sub.add_parser(
+        "board",
+        help="write a ChArUco board image (.png or .pdf) to print",
+        description=(
+            "Write the ChArUco board at true size for printing (at 100 %, then glued on "
+            "something flat). Measure a printed square and pass its real size to "
+            "`calibrate intrinsics --square-mm`."
+        ),
+    )
+    board.add_argument(
+        "--out", type=sheet_path, metavar="FILE", required=True, help="board.png or board.pdf"
+    )
+    board.add_argument(
+        "--dpi", type=positive_int, default=300, metavar="DPI", help="print resolution (300)"
+    )
     _board_args(board)
     board.set_defaults(func=run_board)
 
 
 def _board_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--board", default="7x5", metavar="COLSxROWS", help="squares (7x5)")
-    p.add_argument("--square-mm", type=float, default=30.0, help="square side in mm (30)")
-    p.add_argument("--marker-mm", type=float, default=22.0, help="marker side in mm (22)")
-    p.add_argument("--dictionary", default="DICT_5X5_100", help="ArUco dictionary (DICT_5X5_100)")
+    p.add_argument(
+        "--square-mm", type=positive_float, default=30.0, metavar="MM", help="square side (30)"
+    )
+    p.add_argument(
+        "--marker-mm", type=positive_float, default=22.0, metavar="MM", help="marker side (22)"
+    )
+    p.add_argument(
+        "--dictionary",
+        default="DICT_5X5_100",
+        metavar="NAME",
+        help="ArUco dictionary (DICT_5X5_100; not the arena markers' DICT_4X4_50)",
+    )
 
 
 def _spec(args: argparse.Namespace):
@@ -57,8 +101,6 @@ def run_board(args: argparse.Namespace) -> int:
 
     spec = _spec(args)
     out = Path(args.out)
-    if out.suffix.lower() not in (".png", ".pdf"):
-        raise ValueError(f"--out must end in .png or .pdf, got {out.name}")
     image = Image.fromarray(spec.image(px_per_mm=args.dpi / 25.4))
     if out.suffix.lower() == ".pdf":
         image.save(out, resolution=float(args.dpi))

@@ -65,6 +65,15 @@ def register(subparsers) -> None:
         help="also serve the synthetic overhead camera as MJPEG on http://127.0.0.1:PORT/ (0: any)",
     )
     p.add_argument(
+        "--camera-intrinsics",
+        metavar="FILE",
+        default=None,
+        help=(
+            "with --camera-port: write the synthetic camera's true intrinsics (OpenCV "
+            "FileStorage .yaml/.json) for `track --intrinsics FILE` in another process"
+        ),
+    )
+    p.add_argument(
         "-v",
         "--verbose",
         action="count",
@@ -85,7 +94,7 @@ def run(args: argparse.Namespace) -> int:
     with Emulator(
         world, baud=args.baud, firmware_delay_s=args.firmware_delay, faults=faults
     ) as emu:
-        camera = _serve_camera(world, args.camera_port) if args.camera_port is not None else None
+        camera = _serve_camera(world, args) if args.camera_port is not None else None
         try:
             print(emu.port, flush=True)
             _describe(args, emu.port, camera.url if camera is not None else None)
@@ -112,6 +121,8 @@ def _checked(args: argparse.Namespace):
         parser.error(f"--firmware-delay must not be negative, got {args.firmware_delay}")
     if args.camera_port is not None and not 0 <= args.camera_port <= 65535:
         parser.error(f"--camera-port must be 0..65535, got {args.camera_port}")
+    if args.camera_intrinsics is not None:
+        _check_intrinsics_path(parser, args)
     try:
         faults = FaultConfig.parse(args.fault)
     except FaultSpecError as e:
@@ -139,12 +150,31 @@ def _stop_on_signals() -> _StopEvent:
     return stop
 
 
-def _serve_camera(world, port: int):
-    """The synthetic camera as MJPEG on 127.0.0.1:PORT (0: any free port)."""
+def _check_intrinsics_path(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    from pathlib import Path
+
+    from vision.calibration import FILE_SUFFIXES
+
+    if args.camera_port is None:
+        parser.error("--camera-intrinsics needs --camera-port (it describes the served camera)")
+    if Path(args.camera_intrinsics).suffix.lower() not in FILE_SUFFIXES:
+        parser.error(f"--camera-intrinsics must end in one of {FILE_SUFFIXES}")
+
+
+def _serve_camera(world, args: argparse.Namespace):
+    """The synthetic camera (markers at the world's arena corners) as MJPEG on 127.0.0.1:PORT
+    (0: any free port); its true intrinsics written to --camera-intrinsics if given."""
     from sim.camera import SyntheticCamera
     from sim.mjpeg import MjpegServer
+    from vision.calibration import Intrinsics
+    from vision.markers import MarkerLayout
 
-    return MjpegServer(SyntheticCamera(world), port)
+    arena = f"{world.config.arena_w_mm:g}x{world.config.arena_h_mm:g}"
+    camera = SyntheticCamera(world, layout=MarkerLayout().with_arena(arena))
+    if args.camera_intrinsics is not None:
+        k, d = camera.camera_matrix, camera.dist_coeffs
+        Intrinsics(k, d, *camera.image_size).save(args.camera_intrinsics)
+    return MjpegServer(camera, args.camera_port)
 
 
 def _describe(args: argparse.Namespace, port: str, camera_url: str | None) -> None:
@@ -158,3 +188,9 @@ def _describe(args: argparse.Namespace, port: str, camera_url: str | None) -> No
     )
     if camera_url:
         print(f"khepera-hil emulate: camera at {camera_url}", file=sys.stderr, flush=True)
+    if args.camera_intrinsics:
+        print(
+            f"khepera-hil emulate: camera intrinsics in {args.camera_intrinsics}",
+            file=sys.stderr,
+            flush=True,
+        )

@@ -8,7 +8,8 @@ import math
 import sys
 from typing import Any
 
-from khepera_hil.argtypes import positive_int
+from khepera_hil.argtypes import fraction, positive_int
+from khepera_hil.commands.markers import arena_spec
 
 
 def register(subparsers: Any) -> None:
@@ -22,15 +23,31 @@ def register(subparsers: Any) -> None:
         ),
     )
     src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--camera", metavar="SRC", help="device index (0), video file, URL or folder")
+    src.add_argument(
+        "--camera",
+        metavar="SRC",
+        help="device index (0), video file, stream URL, folder or glob of images",
+    )
     src.add_argument("--image", metavar="FILE", nargs="+", help="one or more image files")
-    p.add_argument("--intrinsics", metavar="FILE", help="camera intrinsics (from `calibrate`)")
+    p.add_argument(
+        "--intrinsics",
+        metavar="FILE",
+        help="camera intrinsics (from `calibrate intrinsics`); without it the camera is "
+        "assumed undistorted",
+    )
     p.add_argument("--json", action="store_true", help="one JSON object per line")
     p.add_argument("--layout", metavar="FILE", help="marker layout JSON (ids, sizes, arena)")
-    p.add_argument("--arena", metavar="WxH", help="arena size in mm, like 1000x750")
+    p.add_argument(
+        "--arena", type=arena_spec, metavar="WxH", help="arena size in mm (default 1000x750)"
+    )
     p.add_argument("--frames", type=positive_int, metavar="N", help="stop after N frames")
     p.add_argument(
-        "--smoothing", type=float, default=0.0, help="pose filter in [0, 1) for the smoothed pose"
+        "--smoothing",
+        type=fraction,
+        default=0.0,
+        metavar="S",
+        help="in [0, 1): also print an alpha-beta filtered pose (`smoothed`) next to the raw "
+        "one; 0 (default): off",
     )
     p.set_defaults(func=run)
 
@@ -48,8 +65,6 @@ def run(args: argparse.Namespace) -> int:
     from vision.sources import EndOfStream, ImageFolderSource, open_source
     from vision.tracker import Tracker
 
-    if not 0.0 <= args.smoothing < 1.0:
-        raise ValueError(f"--smoothing must be in [0, 1), got {args.smoothing}")
     layout = load_layout(args)
     intrinsics = Intrinsics.load(args.intrinsics) if args.intrinsics else None
     if intrinsics is None:
@@ -68,43 +83,38 @@ def run(args: argparse.Namespace) -> int:
             except EndOfStream:
                 break
             count += 1
-            line = _json_line(obs, tracker) if args.json else _text_line(obs)
+            smoothed = tracker.smoothed if args.smoothing > 0 and obs.robot else None
+            line = _json_line(obs, smoothed) if args.json else _text_line(obs, smoothed)
             print(line, flush=True)
     return 0
 
 
-def _json_line(obs, tracker) -> str:
-    robot = None
-    if obs.robot is not None:
-        robot = {"x_mm": obs.robot.x_mm, "y_mm": obs.robot.y_mm, "theta_rad": obs.robot.theta_rad}
+def _pose_dict(pose) -> dict[str, float]:
+    return {"x_mm": pose.x_mm, "y_mm": pose.y_mm, "theta_rad": pose.theta_rad}
+
+
+def _json_line(obs, smoothed) -> str:
+    """One observation as JSON; frame and t_s are null when no frame came (a dropped one)."""
     target = None if obs.target is None else {"x_mm": obs.target.x_mm, "y_mm": obs.target.y_mm}
-    smoothed = tracker.smoothed if obs.robot is not None else None
     record = {
-        "frame": obs.frame_index,
+        "frame": obs.frame_index if obs.frame_index >= 0 else None,
         "t_s": None if math.isnan(obs.t_s) else obs.t_s,
         "status": str(obs.status),
-        "robot": robot,
+        "robot": None if obs.robot is None else _pose_dict(obs.robot),
         "target": target,
         "detail": obs.detail,
     }
-    if smoothed is not None and smoothed != obs.robot:
-        record["smoothed"] = {
-            "x_mm": smoothed.x_mm,
-            "y_mm": smoothed.y_mm,
-            "theta_rad": smoothed.theta_rad,
-        }
+    if smoothed is not None:
+        record["smoothed"] = _pose_dict(smoothed)
     return json.dumps(record)
 
 
-def _text_line(obs) -> str:
-    parts = [f"frame {obs.frame_index:5d}", f"t={obs.t_s:9.3f} s", f"{obs.status:<14}"]
-    if obs.robot is not None:
-        r = obs.robot
-        parts.append(
-            f"robot x={r.x_mm:7.1f} y={r.y_mm:7.1f} mm θ={math.degrees(r.theta_rad):7.2f}°"
-        )
-    else:
-        parts.append("robot -")
+def _text_line(obs, smoothed) -> str:
+    frame = f"{obs.frame_index:5d}" if obs.frame_index >= 0 else f"{'-':>5}"
+    t = f"{obs.t_s:9.3f}" if not math.isnan(obs.t_s) else f"{'-':>9}"
+    parts = [f"frame {frame}", f"t={t} s", f"{obs.status:<14}", "robot " + _pose_text(obs.robot)]
+    if smoothed is not None:
+        parts.append("smoothed " + _pose_text(smoothed))
     if obs.target is not None:
         parts.append(f"target x={obs.target.x_mm:7.1f} y={obs.target.y_mm:7.1f} mm")
     else:
@@ -112,3 +122,9 @@ def _text_line(obs) -> str:
     if obs.detail:
         parts.append(f"({obs.detail})")
     return "  ".join(parts)
+
+
+def _pose_text(pose) -> str:
+    if pose is None:
+        return "-"
+    return f"x={pose.x_mm:7.1f} y={pose.y_mm:7.1f} mm θ={math.degrees(pose.theta_rad):7.2f}°"

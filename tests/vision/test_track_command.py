@@ -5,6 +5,12 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
+import selectors
+import signal
+import subprocess
+import sys
+import time
 
 import cv2
 import numpy as np
@@ -13,8 +19,9 @@ from test_calibration import board_views
 from tracker_scenes import LAYOUT, camera, intrinsics_of
 
 from khepera_hil.commands import calibrate, track
-from khepera_hil.robot import Point, Pose
+from khepera_hil.robot import Point, Pose, wrap_angle
 from sim.camera import CameraConfig, SyntheticCamera
+from sim.world import load_world
 from vision.calibration import BoardSpec, CalibrationError, Intrinsics
 
 
@@ -66,6 +73,41 @@ def test_track_text_without_intrinsics_says_so(shots, capsys):
     out, err = capsys.readouterr()
     assert "assuming an undistorted camera" in err
     assert out.count("\n") == 1 and "ok" in out and "robot x=" in out and "target -" in out
+
+
+def test_track_reports_an_unreadable_image_and_prints_the_smoothed_pose(shots, tmp_path, capsys):
+    paths, intr, _, _ = shots
+    broken = tmp_path / "broken.png"
+    broken.write_bytes(b"not a png")
+    images = (paths[0], str(broken), paths[1])
+    assert run("track", "--image", *images, "--intrinsics", intr, "--smoothing", "0.5") == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == 3 and all("smoothed x=" in lines[i] for i in (0, 2))
+    dropped = " ".join(lines[1].split())
+    assert dropped == f"frame - t= - s no_frame robot - target - (cannot read image {broken})"
+    assert run("track", "--image", *images, "--intrinsics", intr, "--json") == 0
+    records = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert [r["frame"] for r in records] == [0, None, 2]
+    assert records[1]["status"] == "no_frame" and records[1]["t_s"] is None
+    assert "smoothed" not in records[0]  # no --smoothing: only the raw pose
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["track", "--image", "a.png", "--smoothing", "1"], "must be in [0, 1)"),
+        (["track", "--image", "a.png", "--arena", "1000"], "WIDTHxHEIGHT"),
+        (["calibrate", "board", "--out", "board.jpg"], "must end in .png or .pdf"),
+        (
+            ["calibrate", "intrinsics", "--camera", "0", "--out", "c.yaml", "--square-mm", "0"],
+            "positive",
+        ),
+    ],
+)
+def test_bad_arguments_are_usage_errors(argv, message, capsys):
+    with pytest.raises(SystemExit) as e:
+        run(*argv)
+    assert e.value.code == 2 and message in capsys.readouterr().err
 
 
 def test_track_rejects_a_corrupt_intrinsics_file(shots, tmp_path):
@@ -120,3 +162,60 @@ def test_calibrate_intrinsics_from_a_folder_of_views(tmp_path, capsys):
     fs.release()
     np.testing.assert_allclose(intr.dist_coeffs.ravel()[0], -0.1, atol=0.02)
     assert LAYOUT.corner_ids  # the board's dictionary is not the arena markers'
+
+
+def cli(*argv: str, **popen) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "khepera_hil", *argv], **popen)
+
+
+def camera_url(emulator: subprocess.Popen, timeout_s: float = 60.0) -> str:
+    """The stream URL ``emulate`` announces on stderr (read unbuffered, so select sees it all)."""
+    fd = emulator.stderr.fileno()
+    sel = selectors.DefaultSelector()
+    sel.register(fd, selectors.EVENT_READ)
+    seen = b""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and sel.select(timeout=deadline - time.monotonic()):
+        chunk = os.read(fd, 4096)
+        if not chunk:
+            break
+        seen += chunk
+        for line in seen.decode(errors="replace").splitlines(keepends=True):
+            if "camera at " in line and line.endswith("\n"):
+                return line.rsplit(" ", 1)[-1].strip()
+    pytest.fail(f"emulate announced no camera URL; stderr: {seen.decode(errors='replace')}")
+
+
+def test_track_in_another_process_sees_the_emulated_robot_where_the_world_has_it(tmp_path):
+    intr = tmp_path / "emulated.yaml"
+    emulator = cli(
+        "emulate",
+        "--camera-port",
+        "0",
+        "--camera-intrinsics",
+        str(intr),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
+    try:
+        url = camera_url(emulator)
+        assert url.startswith("http://127.0.0.1:") and url.endswith("/stream.mjpg")
+        argv = ("track", "--camera", url, "--intrinsics", str(intr), "--json", "--frames", "5")
+        track = cli(*argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        out, err = track.communicate(timeout=120)
+    finally:
+        emulator.send_signal(signal.SIGTERM)
+        emulator.communicate(timeout=30)
+    assert emulator.returncode == 0
+    lines = [json.loads(line) for line in out.splitlines()]
+    assert len(lines) == 5 and "assuming an undistorted" not in err, err
+    world = load_world()  # the emulator's world, standing still at its start
+    start, target = world.start, world.target
+    for line in lines:
+        assert line["status"] == "ok", line
+        robot = line["robot"]
+        assert math.hypot(robot["x_mm"] - start.x_mm, robot["y_mm"] - start.y_mm) < 1.0
+        assert abs(math.degrees(wrap_angle(robot["theta_rad"] - start.theta_rad))) < 0.5
+        got = Point(line["target"]["x_mm"], line["target"]["y_mm"])
+        assert got.distance_to(target) < 1.0
+    assert [line["frame"] for line in lines] == list(range(5))
