@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import io
 import json
 import re
 
@@ -99,6 +100,14 @@ def test_pdf_has_a4_pages_at_true_size(tmp_path):
     for w, h in boxes:  # points: 72 per inch
         assert float(w) / 72 * 25.4 == pytest.approx(210.0, abs=0.3)
         assert float(h) / 72 * 25.4 == pytest.approx(297.0, abs=0.3)
+    # the pages are embedded as JPEG: close to the rendered pages, every marker still decodes
+    embedded = [Image.open(io.BytesIO(j)) for j in re.findall(rb"\xff\xd8.*?\xff\xd9", data, re.S)]
+    rendered = render_sheet(MarkerLayout(), DPI)
+    assert len(embedded) == len(rendered)
+    for jpeg, page in zip(embedded, rendered, strict=True):
+        diff = np.abs(np.asarray(jpeg.convert("L"), int) - np.asarray(page, int))
+        assert diff.max() <= 16
+        assert set(detect(jpeg.convert("L"))) == set(detect(page))
 
 
 def test_png_pages_carry_their_dpi(tmp_path):
