@@ -5,9 +5,12 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from khepera_hil.argtypes import ranged
+
+if TYPE_CHECKING:
+    from vision.markers import MarkerLayout
 
 SHEET_KINDS = (".png", ".pdf")
 
@@ -61,13 +64,18 @@ dpi_value = ranged(int, lambda v: 72 <= v <= 2400, "between 72 and 2400")
 """A print resolution in dots per inch."""
 
 
-def run(args: argparse.Namespace) -> int:
+def layout_from_args(args: argparse.Namespace) -> MarkerLayout:
+    """The marker layout ``--layout FILE`` and ``--arena WxH`` describe (design defaults)."""
     from vision.markers import MarkerLayout
-    from vision.sheet import write_sheet
 
     layout = MarkerLayout.load(args.layout) if args.layout else MarkerLayout()
-    if args.arena:
-        layout = layout.with_arena(args.arena)
+    return layout.with_arena(args.arena) if args.arena else layout
+
+
+def run(args: argparse.Namespace) -> int:
+    from vision.sheet import write_sheet
+
+    layout = layout_from_args(args)
     written = write_sheet(args.out, layout, dpi=args.dpi)
     for path in written:
         print(path)

@@ -9,7 +9,7 @@ import sys
 from typing import Any
 
 from khepera_hil.argtypes import fraction, positive_int
-from khepera_hil.commands.markers import arena_spec
+from khepera_hil.commands.markers import arena_spec, layout_from_args
 
 
 def register(subparsers: Any) -> None:
@@ -52,20 +52,12 @@ def register(subparsers: Any) -> None:
     p.set_defaults(func=run)
 
 
-def load_layout(args: argparse.Namespace):
-    """The marker layout from ``--layout`` and ``--arena`` (defaults from the design)."""
-    from vision.markers import MarkerLayout
-
-    layout = MarkerLayout.load(args.layout) if args.layout else MarkerLayout()
-    return layout.with_arena(args.arena) if args.arena else layout
-
-
 def run(args: argparse.Namespace) -> int:
     from vision.calibration import Intrinsics
     from vision.sources import EndOfStream, ImageFolderSource, open_source
     from vision.tracker import Tracker
 
-    layout = load_layout(args)
+    layout = layout_from_args(args)
     intrinsics = Intrinsics.load(args.intrinsics) if args.intrinsics else None
     if intrinsics is None:
         print(
