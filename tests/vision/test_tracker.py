@@ -17,7 +17,10 @@ from tracker_scenes import (
     random_poses,
 )
 
+from khepera_hil.clock import SimClock
 from khepera_hil.robot import Frame, FrameDropped, FrameSource, Point, Pose, TrackingStatus
+from sim.camera import SyntheticCamera
+from sim.world import World, load_world
 from vision.tracker import PoseFilter, Tracker
 
 
@@ -82,7 +85,8 @@ def test_three_pixels_of_motion_blur():
 
 
 def test_no_false_robot_on_frames_without_it():
-    cam = camera()
+    # the shipped world: obstacles and a lamp's glow in view, besides floor, target and corners
+    cam = SyntheticCamera(World(load_world(), SimClock()), layout=LAYOUT)
     tracker = Tracker(LAYOUT, intrinsics_of(cam))
     targets = [Point(100 + 25 * i, 600 - 15 * i) for i in range(30)]
     for i, t in enumerate(targets):
