@@ -18,7 +18,7 @@ from khepera_hil.control import (
     parse_mode,
 )
 from khepera_hil.ekm import ExtendedKohonenMap
-from khepera_hil.robot import Point, Pose, WheelSpeeds
+from khepera_hil.robot import CameraError, Point, Pose, WheelSpeeds
 
 START = Pose(300.0, 300.0, 0.5)
 TARGET = Point(650.0, 450.0)
@@ -158,6 +158,20 @@ def test_safety_stops(ekm):
     assert result.reason == "out_of_steps" and result.steps == 3
     assert robot.commands[-1] == WheelSpeeds(0, 0)
 
+    robot = UnpluggedCamera(pose=START, seed=4)
+    result = goto(robot, steering, TARGET, GotoConfig())
+    assert result.reason == "camera_error" and "unplugged" in result.detail
+    assert result.steps == 2 and robot.commands[-1] == WheelSpeeds(0, 0)
+
+
+class UnpluggedCamera(KinematicRobot):
+    """The camera works for two frames, then its cable is pulled."""
+
+    def observe(self):
+        if self.observations >= 2:
+            raise CameraError("camera unplugged")
+        return super().observe()
+
 
 def test_each_step_reports_query_winner_speeds_and_belief(ekm):
     _, result = run(EkmSteering(ekm), GotoConfig())
@@ -196,3 +210,33 @@ def test_the_adapted_map_is_recorded_again_and_an_unchanged_one_is_not():
     robot.recorder = spy = MapSpy()
     result = goto(robot, EkmSteering(trained_map()), TARGET, GotoConfig(adapt=True))
     assert result.arrived and result.learned == 0 and spy.maps == []
+
+
+def test_ctrl_c_stops_the_motors_and_exits_without_a_traceback(tmp_path):
+    import re
+    import signal
+    import subprocess
+    import sys
+
+    argv = [sys.executable, "-m", "khepera_hil", "-vv", "goto", "--emulator", "--analytic"]
+    argv += ["--target", "900,650", "--camera-size", "640x480", "--no-record"]
+    proc = subprocess.Popen(argv, cwd=tmp_path, stderr=subprocess.PIPE, text=True)
+    host = re.compile(r"sim\.traffic INFO: host b'(D,[-\d]+,[-\d]+)' -> robot b'd")
+    before = []
+    try:
+        for line in proc.stderr:  # wait until the robot is really driving
+            m = host.search(line)
+            if m and m.group(1) != "D,0,0":
+                before.append(m.group(1))
+                if len(before) == 3:
+                    break
+        proc.send_signal(signal.SIGINT)
+        rest = proc.stderr.read()
+        code = proc.wait(timeout=30)
+    finally:
+        proc.kill()
+    assert len(before) == 3, "the robot never drove"
+    assert code == 130 and "interrupted" in rest
+    assert "Traceback" not in rest
+    after = host.findall(rest)
+    assert after and after[-1] == "D,0,0"  # the emulated robot acknowledged the stop last

@@ -157,8 +157,13 @@ def test_collect_train_goto_from_the_command_line(tmp_path, capsys):
     data, model = tmp_path / "d.csv", tmp_path / "m.npz"
     robot = ["--emulator", "--camera-size", "800x450", "--no-record"]
     assert main(["collect", "--n", "120", "--out", str(data), *robot]) == 0
+    first = data.read_text().splitlines()
+    printed = capsys.readouterr()
+    assert "collected 120/120" in printed.err and "120 examples" in printed.out
     assert main(["collect", "--n", "150", "--out", str(data), "--resume", *robot]) == 0
-    assert len(data.read_text().splitlines()) == 151
+    lines = data.read_text().splitlines()
+    assert len(lines) == 151 and lines[:121] == first and len(set(lines)) == 151
+    assert "150 examples" in capsys.readouterr().out
     assert main(["train", str(data), "--out", str(model)]) == 0
     capsys.readouterr()
     code = main(["goto", "--model", str(model), "--target-marker", "--json", *robot])
@@ -167,6 +172,10 @@ def test_collect_train_goto_from_the_command_line(tmp_path, capsys):
     assert summary["camera_distance_mm"] < 15.0
     assert main(["follow-light", "--model", str(model), "--max-steps", "5", *robot]) == 0
     assert "after 5 steps" in capsys.readouterr().out
+    light = ["--duration", "6", "--dt", "2", "--delta", "10", "--json"]
+    assert main(["follow-light", "--model", str(model), *light, *robot]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["reason"] == "duration" and summary["steps"] == 3
 
 
 def test_goto_and_follow_light_record_the_map_they_steer_with(fig6, tmp_path, capsys):
@@ -244,3 +253,35 @@ def test_experiment_command_records_its_runs_and_inspect_reads_one(fig6, tmp_pat
         == 0
     )
     assert not (quiet / "recordings").exists() and "recordings" not in capsys.readouterr().out
+
+
+def test_goto_adapts_a_map_to_a_halved_wheel_and_saves_it(fig6, tmp_path, capsys):
+    from khepera_hil.ekm import ExtendedKohonenMap
+
+    world = tmp_path / "halved.toml"
+    world.write_text(HALVED_WORLD)
+    model, adapted = fig6[0] / "model.npz", tmp_path / "adapted.npz"
+    argv = ["goto", "--model", str(model), "--target", "650,375", "--mode", "every:5", "--adapt"]
+    argv += ["--save-model", str(adapted), "--emulator", str(world), "--camera-size", "640x480"]
+    code = main([*argv, "--no-record", "--json"])
+    summary = json.loads(capsys.readouterr().out)
+    assert code == 0 and summary["reason"] == "arrived" and summary["camera_distance_mm"] < 15.0
+    assert summary["adapt_switches"] >= 1 and summary["learned"] >= 3
+    before, after = ExtendedKohonenMap.load(model), ExtendedKohonenMap.load(adapted)
+    turned_more = after.fan_out[:, 0] - before.fan_out[:, 0]  # the halved left wheel turns left
+    assert turned_more.max() > 0.15 and turned_more.min() > -0.02
+
+
+HALVED_WORLD = """
+[arena]
+width_mm = 1000
+height_mm = 750
+
+[robot]
+wheel_factor = [0.5, 1.0]
+
+[start]
+x_mm = 200
+y_mm = 375
+theta_deg = 0
+"""
