@@ -16,11 +16,11 @@ from vision.markers import MarkerLayout, card_side_mm, marker_image
 
 A4_MM = (210.0, 297.0)
 MARGIN_MM = 10.0
-GAP_MM = 6.0
+GAP_MM = 4.0
 FONT_MM = 3.2
 SCALE_BAR_MM = 100.0
-HEADER_MM = 9.0
-FOOTER_MM = 16.0
+HEADER_MM = 7.0
+FOOTER_MM = 12.0
 ARROW_MM = 8.0
 MM_PER_INCH = 25.4
 PDF_JPEG_QUALITY = 95
