@@ -131,6 +131,14 @@ def collect(
     return stats
 
 
+def arena_of(robot: Robot) -> tuple[float, float]:
+    """(width, height) mm of the floor the robot's camera maps: its marker layout's arena."""
+    layout = getattr(getattr(robot, "tracker", None), "layout", None)
+    if layout is not None:
+        return layout.arena_w_mm, layout.arena_h_mm
+    return CollectConfig().arena_mm
+
+
 def _example(sent: WheelSpeeds, dt_s: float, before: Observation, after: Observation) -> Example:
     theta, delta = displacement(before.robot, after.robot)
     b, a = before.robot, after.robot

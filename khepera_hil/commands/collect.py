@@ -18,9 +18,10 @@ def register(subparsers: Any) -> None:
         description=(
             "Each example: a uniformly random integer speed pair from --speeds, applied for "
             "--dt; the camera measures the heading change theta and the distance delta of the "
-            "axle mid-point. Near a wall the robot turns to the centre and drives back (not an "
-            "example). Rows are appended and flushed at once; --resume continues an "
-            "interrupted file. A frame without the robot discards that example."
+            "axle mid-point. Near a wall the robot turns to the centre and drives back; in "
+            "front of an obstacle it backs off (neither is an example). Rows are appended and "
+            "flushed at once; --resume continues an interrupted file. A frame without the "
+            "robot discards that example."
         ),
     )
     p.add_argument("--n", type=nonnegative_int, default=1000, help="examples in the file (1000)")
@@ -33,12 +34,14 @@ def register(subparsers: Any) -> None:
         metavar="LOW:HIGH",
         help="integer range of each wheel's speed (0:5)",
     )
-    p.add_argument("--dt", type=positive_float, default=1.0, help="how long each pair runs, s")
+    p.add_argument(
+        "--dt", type=positive_float, default=1.0, help="how long each pair runs, s (1.0)"
+    )
     p.add_argument(
         "--margin",
         type=positive_float,
         default=100.0,
-        help="distance from the walls that triggers a move back to the centre, mm",
+        help="distance from the walls that triggers a move back to the centre, mm (100)",
     )
     add_robot_args(p)
     p.set_defaults(func=run, parser=p)
@@ -56,10 +59,9 @@ def speeds_arg(text: str) -> tuple[int, int]:
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from khepera_hil.collect import CollectConfig, collect
+    from khepera_hil.collect import CollectConfig, arena_of, collect
     from khepera_hil.connect import check_robot_args, open_robot
     from khepera_hil.dataset import DatasetWriter, count_examples
-    from vision.markers import MarkerLayout, parse_arena
 
     check_robot_args(args.parser, args)
     out = Path(args.out)
@@ -70,18 +72,11 @@ def run(args: argparse.Namespace) -> int:
         return 0
     out.parent.mkdir(parents=True, exist_ok=True)
     with open_robot(args, "collect") as robot, DatasetWriter(out, resume=args.resume) as writer:
-        if args.arena:
-            arena = parse_arena(args.arena)
-        elif getattr(robot, "world", None) is not None:
-            arena = (robot.world.config.arena_w_mm, robot.world.config.arena_h_mm)
-        else:
-            layout = MarkerLayout()
-            arena = (layout.arena_w_mm, layout.arena_h_mm)
         config = CollectConfig(
             n=args.n,
             speeds=args.speeds,
             dt_s=args.dt,
-            arena_mm=arena,
+            arena_mm=arena_of(robot),
             margin_mm=args.margin,
             seed=args.seed,
         )
@@ -89,7 +84,8 @@ def run(args: argparse.Namespace) -> int:
         stats = collect(robot, writer, config, progress=stderr_progress())
     print(
         f"collect: {start + stats.recorded} examples in {out} ({stats.recorded} new, "
-        f"{stats.discarded} discarded without the robot, {stats.recoveries} moves off walls)"
+        f"{stats.discarded} discarded without the robot, {stats.recoveries} moves away from "
+        f"walls or obstacles)"
     )
     return 0
 

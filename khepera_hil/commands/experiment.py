@@ -24,12 +24,12 @@ def register(subparsers: Any) -> None:
             "writes fig6.json and fig6.png. fig4: the trained map drawn as the paper's "
             "Figure 4. fig7: light following from starts shadowed by obstacles, and after a "
             "moving lamp. The synthetic camera and the tracker are in the loop; wheel ground "
-            "speeds carry 3%% noise; everything is reproducible from --seed."
+            "speeds carry 3 % noise; everything is reproducible from --seed."
         ),
     )
     p.add_argument("figure", choices=FIGURES, help="which experiment")
     p.add_argument("--out", required=True, help="directory for the results")
-    p.add_argument("--pairs", type=positive_int, default=100, help="fig6 start/target pairs")
+    p.add_argument("--pairs", type=positive_int, default=100, help="fig6 start/target pairs (100)")
     p.add_argument("--starts", type=positive_int, default=20, help="fig7 shadowed starts (20)")
     p.add_argument(
         "--examples",
@@ -52,7 +52,9 @@ def register(subparsers: Any) -> None:
         default=None,
         help="processes for the fig6 conditions (default: up to 2 cores)",
     )
-    p.add_argument("--delta", type=positive_float, default=20.0, help="fig7 distance per step")
+    p.add_argument(
+        "--delta", type=positive_float, default=20.0, help="fig7 distance per step, mm (20)"
+    )
     p.add_argument(
         "--record-dir",
         type=Path,

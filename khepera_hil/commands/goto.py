@@ -115,6 +115,7 @@ def steering_from_args(args: argparse.Namespace, dt_s: float):
 
 
 def run(args: argparse.Namespace) -> int:
+    from khepera_hil.collect import arena_of
     from khepera_hil.connect import check_robot_args, open_robot
     from khepera_hil.control import GotoConfig, goto, record_map
 
@@ -133,6 +134,7 @@ def run(args: argparse.Namespace) -> int:
         adapt=args.adapt,
     )
     with open_robot(args, "goto") as robot:
+        check_target(args, arena_of(robot))
         record_map(robot.recorder, steering)
         if args.target is not None and getattr(robot, "world", None) is not None:
             robot.world.target = args.target
@@ -147,6 +149,17 @@ def run(args: argparse.Namespace) -> int:
     else:
         print(describe(summary))
     return 0 if result.arrived else 1
+
+
+def check_target(args: argparse.Namespace, arena_mm: tuple[float, float]) -> None:
+    """Refuse a --target off the floor the camera maps (a typo would drive into a wall)."""
+    w, h = arena_mm
+    t = args.target
+    if t is not None and not (0 <= t.x_mm <= w and 0 <= t.y_mm <= h):
+        args.parser.error(
+            f"--target {t.x_mm:g},{t.y_mm:g} is outside the {w:g}x{h:g} mm arena "
+            "(give --arena WxH if yours is another size)"
+        )
 
 
 def final_observation(robot, tries: int = 3):

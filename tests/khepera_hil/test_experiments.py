@@ -135,6 +135,7 @@ def test_shadowed_starts_cannot_see_the_lamp():
         (["follow-light", "--model", "m.npz", "--delta", "-3", "--emulator"], "must be positive"),
         (["collect", "--out", "d.csv", "--speeds", "5:0", "--emulator"], "LOW <= HIGH"),
         (["experiment", "fig4", "--out", "x", "--record-dir", "r", "--no-record"], "not both"),
+        (["goto", "--analytic", "--target", "5000,50", "--emulator", "--no-record"], "outside"),
     ],
 )
 def test_command_argument_errors(argv, message, capsys, tmp_path, monkeypatch):
