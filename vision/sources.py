@@ -3,12 +3,14 @@
 :func:`open_source` takes what a user types after ``--camera``: a device index (``0``), a video
 file, a stream URL (``http://127.0.0.1:8080/stream.mjpg``, ``rtsp://...``), a folder of images
 or a glob (``shots/*.png``). A camera that is gone raises :class:`CameraError`; a frame that
-could not be read raises :class:`FrameDropped` — a frame is never silently repeated.
+could not be read raises :class:`FrameDropped` — a frame is never silently repeated. A live
+camera always gives its newest frame, never one that waited in a buffer.
 """
 
 from __future__ import annotations
 
 import glob
+import threading
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
@@ -29,10 +31,15 @@ class EndOfStream(CameraError):
 class VideoCaptureSource(FrameSource):
     """An OpenCV ``VideoCapture``: a device index, a video file or a stream URL.
 
-    ``t_s`` is ``clock.now()`` when the frame arrives (a wall clock by default); for a video
-    file it is the file's own timestamp. ``max_failures`` reads in a row that fail mean the
-    camera is gone. A live image identical to the previous one is a stalled driver, reported as
-    a dropped frame (real sensors never give two identical noisy frames).
+    A video file is read frame by frame, ``t_s`` its own timestamps. A live camera (device or
+    stream) is read by a background thread that keeps only the newest frame: ``read`` returns
+    the newest frame it has not returned yet, waiting up to ``frame_timeout_s`` for one, so a
+    controller that looks once a second sees the robot now, not frames that queued up in the
+    driver's or the network's buffers. Its ``t_s`` is ``clock.now()`` when it arrived (a wall
+    clock by default) and its ``index`` counts every frame the camera sent, so a gap shows the
+    frames skipped. No new frame in time is a dropped frame; a live image identical to the
+    previous one is a stalled driver, also reported as dropped (real sensors never give two
+    identical noisy frames); ``max_failures`` of either kind in a row mean the camera is gone.
     """
 
     def __init__(
@@ -43,11 +50,13 @@ class VideoCaptureSource(FrameSource):
         width_px: int | None = None,
         height_px: int | None = None,
         max_failures: int = 10,
+        frame_timeout_s: float = 1.0,
     ) -> None:
         self.spec = spec
         self.is_file = isinstance(spec, str) and Path(spec).is_file()
         self.clock = clock or WallClock()
         self.max_failures = max_failures
+        self.frame_timeout_s = frame_timeout_s
         with _quiet_opencv():
             self._cap = cv2.VideoCapture(spec)
         if not self._cap.isOpened():
@@ -61,38 +70,110 @@ class VideoCaptureSource(FrameSource):
         self._index = 0
         self._failures = 0
         self._last: np.ndarray | None = None
+        live = None if self.is_file else _Grabber(self._cap, self.clock, max_failures, str(spec))
+        self._grabber = live
 
     def read(self) -> Frame:
         if self._cap is None:
             raise CameraError(f"camera {self.spec!r} is closed")
+        return self._read_file() if self._grabber is None else self._read_live(self._grabber)
+
+    def _read_file(self) -> Frame:
         index = self._index
-        self._index += 1
         ok, image = self._cap.read()
         if not ok or image is None or image.size == 0:
-            return self._failed(index)
-        self._failures = 0
-        if not self.is_file and self._last is not None and _same(image, self._last):
-            raise FrameDropped(f"camera {self.spec!r} repeated frame {index - 1}")
-        self._last = image
-        return Frame(image=image, t_s=self._stamp(), index=index)
-
-    def _stamp(self) -> float:
-        if self.is_file:
-            return self._cap.get(cv2.CAP_PROP_POS_MSEC) / 1000.0
-        return self.clock.now()
-
-    def _failed(self, index: int) -> Frame:
-        if self.is_file:
             raise EndOfStream(f"video {self.spec!r} ended after {index} frames")
-        self._failures += 1
-        if self._failures >= self.max_failures:
-            raise CameraError(f"camera {self.spec!r} gave no frame {self._failures} times in a row")
-        raise FrameDropped(f"camera {self.spec!r} dropped frame {index}")
+        self._index += 1
+        return Frame(image=image, t_s=self._cap.get(cv2.CAP_PROP_POS_MSEC) / 1000.0, index=index)
+
+    def _read_live(self, grabber: _Grabber) -> Frame:
+        got = grabber.newest(self.frame_timeout_s)
+        if got is None:
+            self._failures += 1
+            if grabber.dead:
+                raise CameraError(
+                    f"camera {self.spec!r} gave no frame {self.max_failures} times in a row"
+                )
+            if self._failures >= self.max_failures:
+                waited = self._failures * self.frame_timeout_s
+                raise CameraError(f"camera {self.spec!r} sent no new frame in {waited:g} s")
+            raise FrameDropped(
+                f"camera {self.spec!r} sent no new frame in {self.frame_timeout_s:g} s"
+            )
+        image, t_s, index = got
+        if self._last is not None and _same(image, self._last):
+            self._failures += 1
+            raise FrameDropped(f"camera {self.spec!r} repeated a frame (frame {index})")
+        self._failures = 0
+        self._last = image
+        return Frame(image=image, t_s=t_s, index=index)
 
     def close(self) -> None:
-        if self._cap is not None:
+        if self._cap is None:
+            return
+        if self._grabber is not None:
+            self._grabber.close()  # the grabber's thread releases the capture when it ends
+        else:
             self._cap.release()
-            self._cap = None
+        self._cap = None
+
+
+class _Grabber:
+    """Reads a live ``VideoCapture`` in a thread, keeping the newest frame; owns the capture."""
+
+    def __init__(self, cap: cv2.VideoCapture, clock: Clock, max_failures: int, name: str) -> None:
+        self._cap, self._clock, self._max_failures = cap, clock, max_failures
+        self._cond = threading.Condition()
+        self._frame: tuple[np.ndarray, float, int] | None = None  # image, t_s, index
+        self._count = 0  # reads so far: the next frame's index
+        self._taken = -1  # index of the last frame handed out
+        self._failures = 0  # failed reads in a row
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name=f"camera:{name}", daemon=True)
+        self._thread.start()
+
+    @property
+    def grabbed(self) -> int:
+        """How many frames the camera has been asked for so far."""
+        return self._count
+
+    @property
+    def dead(self) -> bool:
+        return self._failures >= self._max_failures
+
+    def newest(self, timeout_s: float) -> tuple[np.ndarray, float, int] | None:
+        """The newest frame not handed out yet, waiting up to ``timeout_s``; None if none came."""
+        with self._cond:
+            self._cond.wait_for(lambda: self._fresh() or self.dead, timeout_s)
+            if not self._fresh():
+                return None
+            self._taken = self._frame[2]
+            return self._frame
+
+    def _fresh(self) -> bool:
+        return self._frame is not None and self._frame[2] > self._taken
+
+    def _run(self) -> None:
+        try:
+            while not self._stop.is_set() and not self.dead:
+                ok, image = self._cap.read()
+                t_s = self._clock.now()
+                ok = ok and image is not None and image.size > 0
+                with self._cond:
+                    if ok:
+                        self._frame, self._failures = (image, t_s, self._count), 0
+                    else:
+                        self._failures += 1
+                    self._count += 1
+                    self._cond.notify_all()
+                if not ok:
+                    self._stop.wait(0.02)
+        finally:
+            self._cap.release()
+
+    def close(self, timeout_s: float = 2.0) -> None:
+        self._stop.set()
+        self._thread.join(timeout_s)
 
 
 class ImageFolderSource(FrameSource):

@@ -218,4 +218,5 @@ def test_track_in_another_process_sees_the_emulated_robot_where_the_world_has_it
         assert abs(math.degrees(wrap_angle(robot["theta_rad"] - start.theta_rad))) < 0.5
         got = Point(line["target"]["x_mm"], line["target"]["y_mm"])
         assert got.distance_to(target) < 1.0
-    assert [line["frame"] for line in lines] == list(range(5))
+    frames = [line["frame"] for line in lines]
+    assert frames == sorted(set(frames))  # the newest frame each time, never one twice

@@ -53,4 +53,5 @@ def test_tracking_through_an_mjpeg_stream_like_an_ip_camera():
     assert all(o.ok for o in observations)
     last = observations[-1].robot
     assert math.hypot(last.x_mm - truth.x_mm, last.y_mm - truth.y_mm) < 2.0
-    assert [o.frame_index for o in observations] == [0, 1, 2, 3]
+    indices = [o.frame_index for o in observations]
+    assert indices == sorted(set(indices))  # the newest frame each time, never one twice
