@@ -13,7 +13,6 @@ import sys
 import time
 
 import cv2
-import numpy as np
 import pytest
 from test_calibration import board_views
 from tracker_scenes import LAYOUT, camera, intrinsics_of
@@ -22,7 +21,8 @@ from khepera_hil.commands import calibrate, track
 from khepera_hil.robot import Point, Pose, wrap_angle
 from sim.camera import CameraConfig, SyntheticCamera
 from sim.world import load_world
-from vision.calibration import BoardSpec, CalibrationError, Intrinsics
+from vision.calibration import BoardSpec, CalibrationError
+from vision.markers import aruco_dictionary
 
 
 def run(*argv: str) -> int:
@@ -145,23 +145,34 @@ def test_calibrate_board_writes_a_true_size_print(tmp_path, capsys):
     assert "210 x 150 mm" in capsys.readouterr().out
 
 
-def test_calibrate_intrinsics_from_a_folder_of_views(tmp_path, capsys):
+def test_calibrate_intrinsics_from_a_folder_of_views_then_track_with_them(shots, tmp_path, capsys):
     cam = camera()
     folder = tmp_path / "views"
     folder.mkdir()
+    arena_markers = cv2.aruco.ArucoDetector(aruco_dictionary(LAYOUT))
     for i, image in enumerate(board_views(cam, BoardSpec(), n=8)):
         cv2.imwrite(str(folder / f"view{i}.png"), image)
-    out = tmp_path / "cam.json"
+        _, ids, _ = arena_markers.detectMarkers(image)
+        assert ids is None or len(ids) == 0  # the board's markers never pass for the arena's
+    out = tmp_path / "cam.yaml"
     assert run("calibrate", "intrinsics", "--camera", str(folder), "--out", str(out)) == 0
     captured = capsys.readouterr()
     assert "view 8/25" in captured.err and "wrote" in captured.out
-    intr = Intrinsics.load(out)
-    assert intr.camera_matrix[0, 0] == pytest.approx(cam.camera_matrix[0, 0], rel=0.01)
-    fs = cv2.FileStorage(str(out), cv2.FILE_STORAGE_READ)
-    assert fs.getNode("nr_of_frames").real() == 8
+    fs = cv2.FileStorage(str(out), cv2.FILE_STORAGE_READ)  # plain OpenCV reads it
+    k = fs.getNode("camera_matrix").mat()
+    d = fs.getNode("distortion_coefficients").mat().ravel()
+    size = (fs.getNode("image_width").real(), fs.getNode("image_height").real())
+    frames = fs.getNode("nr_of_frames").real()
     fs.release()
-    np.testing.assert_allclose(intr.dist_coeffs.ravel()[0], -0.1, atol=0.02)
-    assert LAYOUT.corner_ids  # the board's dictionary is not the arena markers'
+    assert size == cam.image_size and frames == 8
+    assert k[0, 0] == pytest.approx(cam.camera_matrix[0, 0], rel=0.01)
+    assert d[0] == pytest.approx(-0.1, abs=0.02)
+    paths, _, poses, _ = shots
+    assert run("track", "--image", *paths, "--intrinsics", str(out), "--json") == 0
+    lines = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    for line, pose in zip(lines, poses, strict=True):
+        robot = line["robot"]
+        assert math.hypot(robot["x_mm"] - pose.x_mm, robot["y_mm"] - pose.y_mm) < 1.0
 
 
 def cli(*argv: str, **popen) -> subprocess.Popen:
