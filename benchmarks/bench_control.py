@@ -5,7 +5,9 @@ times every stage of a step: render (synthetic camera), track (ArUco tracker), E
 choice and forward prediction), serial (driver transactions, with the world's integration
 behind them) and the rest (the control loop itself). Side by side, the baseline drives the
 same pairs for the same number of steps with the same calls but fixed speeds and no
-controller. Exits non-zero if a closed-loop step costs more than 1.15x an open-loop one.
+controller. The two alternate for a few rounds and the fastest round of each is compared, so
+a burst of load on a shared machine does not decide the ratio. Exits non-zero if a closed-loop
+step costs more than 1.15x an open-loop one.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from sim.camera import CameraConfig
 
 MAX_OVERHEAD = 1.15
 PAIRS = 12
+ROUNDS = 5
 
 
 def timed(totals: dict[str, float], stage: str, fn: Callable) -> Callable:
@@ -106,17 +109,26 @@ def open_loop(size: tuple[int, int], steps_per_pair: list[int]) -> float:
     return total_s / total_steps
 
 
+def best_of_rounds(size: tuple[int, int], ekm: ExtendedKohonenMap):
+    """Closed and open loop alternated ``ROUNDS`` times: the fastest run of each."""
+    closed, base = [], []
+    for _ in range(ROUNDS):
+        closed.append(closed_loop(size, ekm))
+        base.append(open_loop(size, closed[-1][2]))
+    return min(closed, key=lambda c: c[0]), min(base)
+
+
 def main() -> int:
     ekm = analytic_map()
     ok = True
     for size in ((1280, 720), (640, 360)):
-        step_s, stages, steps = closed_loop(size, ekm)
-        base_s = open_loop(size, steps)
+        (step_s, stages, steps), base_s = best_of_rounds(size, ekm)
         rest = step_s - sum(stages.values())
         ratio = step_s / base_s
         print(
             f"camera {size[0]}x{size[1]}: {1 / step_s:.1f} closed-loop steps/s "
-            f"({sum(steps)} steps over {PAIRS} pairs); open loop {1 / base_s:.1f} steps/s"
+            f"({sum(steps)} steps over {PAIRS} pairs); open loop {1 / base_s:.1f} steps/s "
+            f"(best of {ROUNDS} alternating rounds)"
         )
         for stage in ("render", "track", "ekm", "serial"):
             share = stages.get(stage, 0.0) / step_s

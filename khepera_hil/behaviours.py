@@ -15,7 +15,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 from khepera_hil.control import FRONT_SENSORS, Steering, record_decision, stop_safely
-from khepera_hil.robot import SENSOR_ANGLES_RAD, LinkError, Robot, WheelSpeeds
+from khepera_hil.robot import SENSOR_ANGLES_RAD, LinkError, Robot, TrackingError, WheelSpeeds
 
 log = logging.getLogger(__name__)
 
@@ -60,6 +60,8 @@ class FollowConfig:
     max_steps: int | None = None
     dark_level: float = DARK_LEVEL
     avoid_proximity: int = AVOID_PROXIMITY
+    observe: bool = False
+    """Take a camera frame each step, for the recording only (control never uses it)."""
 
     def __post_init__(self) -> None:
         if self.delta_mm <= 0 or self.dt_s <= 0:
@@ -121,6 +123,8 @@ def follow_light(
                 break
             if mark_step is not None:
                 mark_step(step)
+            if c.observe:
+                _look(robot)
             result.records.append(_one_step(robot, steering, c, step, result, recorder))
             step += 1
     except LinkError as e:
@@ -129,6 +133,14 @@ def follow_light(
         stop_safely(robot)
         result.steps = step
     return result
+
+
+def _look(robot: Robot) -> None:
+    """A camera frame for the recording; a camera failure does not stop light following."""
+    try:
+        robot.observe()
+    except TrackingError as e:
+        log.warning("camera frame for the recording failed: %s", e)
 
 
 def _one_step(robot: Robot, steering: Steering, c: FollowConfig, step: int, result, recorder):

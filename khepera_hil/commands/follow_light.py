@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from dataclasses import replace
 from typing import Any
 
 from khepera_hil.argtypes import nonnegative_int, positive_float
@@ -72,6 +73,7 @@ def run(args: argparse.Namespace) -> int:
     )
     with open_robot(args, "follow-light") as robot:
         record_map(robot.recorder, steering)
+        config = replace(config, observe=robot.recorder.enabled)  # the path, for the recording
         result = follow_light(robot, steering, config)
         summary = {
             "reason": result.reason,

@@ -193,9 +193,12 @@ def test_goto_and_follow_light_record_the_map_they_steer_with(fig6, tmp_path, ca
     for name, argv in runs.items():
         path = tmp_path / f"{name}.rrd"
         main([*argv, "--rrd", str(path)])
-        neurons = read_recording(path).series["ekm/map/input/neurons"]
+        data = read_recording(path)
+        neurons = data.series["ekm/map/input/neurons"]
         assert np.allclose(neurons.column("Points2D:positions")[0], fan_in), name
         assert list(neurons.steps) == [0], name
+    steps, _ = data.poses("camera")  # light following needs no camera; it is recorded
+    assert list(steps) == [0, 1, 2]
 
 
 def test_experiment_command_records_its_runs_and_inspect_reads_one(fig6, tmp_path, capsys):
