@@ -252,13 +252,17 @@ def run_condition(
         for start, target in pairs:
             runs.append(_drive_pair(rig, steering, goto_config, start, target))
     if progress:
-        m = metrics(runs)
-        progress(
-            f"{name}: success 15/30 mm {m['success_15mm']:.2f}/{m['success_30mm']:.2f}, "
-            f"median {m['median_steps']:g} steps, path ratio {m['path_ratio']:.3f} "
-            f"({time.perf_counter() - t0:.0f} s)"
-        )
+        progress(f"{describe_condition(name, runs)} ({time.perf_counter() - t0:.0f} s)")
     return runs
+
+
+def describe_condition(name: str, runs: list[Run]) -> str:
+    """One progress line: a condition's success, median steps and path ratio."""
+    m = metrics(runs)
+    return (
+        f"{name}: success 15/30 mm {m['success_15mm']:.2f}/{m['success_30mm']:.2f}, "
+        f"median {m['median_steps']:g} steps, path ratio {m['path_ratio']:.3f}"
+    )
 
 
 def _teleport(rig, pose: Pose) -> None:
@@ -380,11 +384,7 @@ def _run_all(named, ekm, pairs, config: ExperimentConfig, progress) -> dict[str,
         for n, f in futures.items():
             out[n] = f.result()
             if progress:
-                m = metrics(out[n])
-                progress(
-                    f"{n}: success 15/30 mm {m['success_15mm']:.2f}/{m['success_30mm']:.2f}, "
-                    f"median {m['median_steps']:g} steps, path ratio {m['path_ratio']:.3f}"
-                )
+                progress(describe_condition(n, out[n]))
         return out
 
 

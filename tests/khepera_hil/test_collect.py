@@ -19,13 +19,18 @@ def test_parse_speeds():
             parse_speeds(bad)
 
 
-def test_examples_measure_what_the_speeds_do_and_the_robot_stays_in(tmp_path):
-    robot = KinematicRobot(seed=1)
+def collect_watching(robot: KinematicRobot, path, config: CollectConfig):
+    """Collect to ``path`` and keep the robot's true pose after every wait: (stats, poses)."""
     poses = []
     sleep = robot.clock.sleep
     robot.clock.sleep = lambda dt: (sleep(dt), poses.append(robot.true_pose()))
-    with DatasetWriter(tmp_path / "d.csv") as writer:
-        stats = collect(robot, writer, CollectConfig(n=300, seed=1))
+    with DatasetWriter(path) as writer:
+        return collect(robot, writer, config), poses
+
+
+def test_examples_measure_what_the_speeds_do_and_the_robot_stays_in(tmp_path):
+    robot = KinematicRobot(seed=1)
+    stats, poses = collect_watching(robot, tmp_path / "d.csv", CollectConfig(n=300, seed=1))
     X, Y = read_examples(tmp_path / "d.csv")
     assert stats.recorded == 300 and len(X) == 300 and stats.recoveries >= 1
     assert set(np.unique(X)) <= set(range(6)) and len({tuple(x) for x in X}) > 30
@@ -72,12 +77,8 @@ def test_resume_continues_without_losing_or_repeating_rows(tmp_path):
 
 
 def test_proximity_backs_the_robot_off_walls_the_margin_lets_it_reach(tmp_path):
-    robot = KinematicRobot(seed=8)
-    poses = []
-    sleep = robot.clock.sleep
-    robot.clock.sleep = lambda dt: (sleep(dt), poses.append(robot.true_pose()))
-    with DatasetWriter(tmp_path / "d.csv") as writer:
-        stats = collect(robot, writer, CollectConfig(n=150, margin_mm=0.0, seed=8))
+    config = CollectConfig(n=150, margin_mm=0.0, seed=8)
+    stats, poses = collect_watching(KinematicRobot(seed=8), tmp_path / "d.csv", config)
     assert stats.recorded == 150 and stats.recoveries >= 1
     touching = [p for p in poses if min(p.x_mm, p.y_mm, 1000 - p.x_mm, 750 - p.y_mm) <= 27.5]
     assert len(touching) < 0.1 * len(poses)  # it reverses off the wall instead of pushing on
