@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import math
 
@@ -165,6 +166,12 @@ def test_collect_train_goto_from_the_command_line(tmp_path, capsys):
     lines = data.read_text().splitlines()
     assert len(lines) == 151 and lines[:121] == first and len(set(lines)) == 151
     assert "150 examples" in capsys.readouterr().out
+    with open(data) as f:
+        rows = list(csv.DictReader(f))
+    for end, wall_mm in (("start", 100.0), ("end", 100.0 - 45.0)):  # at most 40 mm per example
+        xy = np.array([[float(r[f"x_{end}_mm"]), float(r[f"y_{end}_mm"])] for r in rows])
+        inner = np.minimum(xy, np.array([1000.0, 750.0]) - xy).min()
+        assert inner > wall_mm, end  # kept in the arena, away from the walls
     assert main(["train", str(data), "--out", str(model)]) == 0
     capsys.readouterr()
     code = main(["goto", "--model", str(model), "--target-marker", "--json", *robot])
