@@ -99,11 +99,13 @@ def run_board(args: argparse.Namespace) -> int:
 
     from PIL import Image
 
+    from vision.sheet import PDF_JPEG_QUALITY
+
     spec = _spec(args)
     out = Path(args.out)
     image = Image.fromarray(spec.image(px_per_mm=args.dpi / 25.4))
     if out.suffix.lower() == ".pdf":
-        image.save(out, resolution=float(args.dpi))
+        image.save(out, resolution=float(args.dpi), quality=PDF_JPEG_QUALITY)
     else:
         image.save(out, dpi=(args.dpi, args.dpi))
     w_mm, h_mm = spec.squares_x * spec.square_mm, spec.squares_y * spec.square_mm

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import io
 import json
 import math
 import os
+import re
 import selectors
 import signal
 import subprocess
@@ -13,6 +15,7 @@ import sys
 import time
 
 import cv2
+import numpy as np
 import pytest
 from test_calibration import board_views
 from tracker_scenes import LAYOUT, camera, intrinsics_of
@@ -143,6 +146,14 @@ def test_calibrate_board_writes_a_true_size_print(tmp_path, capsys):
         assert round(dpi[0]) == 200
         assert im.size[0] == pytest.approx((210 + 20) / 25.4 * 200, abs=2)
     assert "210 x 150 mm" in capsys.readouterr().out
+    pdf = tmp_path / "board.pdf"
+    assert run("calibrate", "board", "--out", str(pdf), "--dpi", "200") == 0
+    (jpeg,) = re.findall(rb"\xff\xd8.*?\xff\xd9", pdf.read_bytes(), re.S)  # the embedded page
+    page = np.asarray(Image.open(io.BytesIO(jpeg)).convert("L"))
+    with Image.open(out) as im:
+        assert np.abs(page.astype(int) - np.asarray(im, int)).max() <= 16
+    _, ids, _, _ = cv2.aruco.CharucoDetector(BoardSpec().board()).detectBoard(page)
+    assert len(ids) == 24  # every inner corner of the 7x5 board
 
 
 def test_calibrate_intrinsics_from_a_folder_of_views_then_track_with_them(shots, tmp_path, capsys):
