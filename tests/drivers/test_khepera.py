@@ -230,8 +230,11 @@ def test_a_failed_connect_sends_one_stop_and_logs_no_error(peer, caplog):
 
 
 def test_a_late_reply_is_never_taken_for_the_next_answer():
-    script = Script(E=[[(0.08, b"e,1,1\r\n")], b"e,2,2\r\n"])
-    k = fast(ScriptedPort(script), stop_on_exit=False)
+    # E's reply comes at 0.4 s: after its 0.2 s timeout and the 0.1 s quiet drain, while the
+    # resync probe waits; times are ten times the fast settings' so a loaded machine's
+    # scheduling delays cannot move a reply to the other side of a deadline
+    script = Script(E=[[(0.4, b"e,1,1\r\n")], b"e,2,2\r\n"])
+    k = fast(ScriptedPort(script), stop_on_exit=False, timeout_margin_s=0.2, quiet_s=0.1)
     assert k.read_speed() == WheelSpeeds(2, 2)
     assert (k.stats.timeouts, k.stats.retries) == (1, 1)
 
