@@ -172,8 +172,7 @@ def _hardware_from_args(args: argparse.Namespace, recorder: Recorder) -> Rig:
 def _layout(args: argparse.Namespace) -> MarkerLayout:
     from vision.markers import MarkerLayout
 
-    layout = MarkerLayout.load(args.layout) if args.layout else MarkerLayout()
-    return layout.with_arena(args.arena) if args.arena else layout
+    return MarkerLayout.from_options(args.layout, args.arena)
 
 
 @contextlib.contextmanager

@@ -47,6 +47,12 @@ class MarkerLayout:
         w, h = parse_arena(spec)
         return replace(self, arena_w_mm=w, arena_h_mm=h)
 
+    @classmethod
+    def from_options(cls, path: str | Path | None = None, arena: str | None = None) -> MarkerLayout:
+        """The layout that ``--layout FILE`` and ``--arena WxH`` describe (design defaults)."""
+        layout = cls.load(path) if path else cls()
+        return layout.with_arena(arena) if arena else layout
+
     def to_json(self) -> str:
         d = asdict(self)
         d.pop("extra")

@@ -68,8 +68,7 @@ def layout_from_args(args: argparse.Namespace) -> MarkerLayout:
     """The marker layout ``--layout FILE`` and ``--arena WxH`` describe (design defaults)."""
     from vision.markers import MarkerLayout
 
-    layout = MarkerLayout.load(args.layout) if args.layout else MarkerLayout()
-    return layout.with_arena(args.arena) if args.arena else layout
+    return MarkerLayout.from_options(args.layout, args.arena)
 
 
 def run(args: argparse.Namespace) -> int:
