@@ -3,11 +3,12 @@
 Runs the camera-mode controller over seeded start/target pairs on the in-process emulator and
 times every stage of a step: render (synthetic camera), track (ArUco tracker), EKM (backward
 choice and forward prediction), serial (driver transactions, with the world's integration
-behind them) and the rest (the control loop itself). Side by side, the baseline drives the
-same pairs for the same number of steps with the same calls but fixed speeds and no
-controller. The two alternate for a few rounds and the fastest round of each is compared, so
-a burst of load on a shared machine does not decide the ratio. Exits non-zero if a closed-loop
-step costs more than 1.15x an open-loop one.
+behind them) and the rest (the control loop itself). Side by side, the baseline replays on the
+same pairs the very speeds the controller sent, with the same calls but no controller, so the
+robot moves the same way and the frames cost the same to render and track. The two alternate
+for a few rounds and the fastest round of each is compared, so a burst of load on a shared
+machine does not decide the ratio. Exits non-zero if a closed-loop step costs more than 1.15x
+an open-loop one.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from khepera_hil.connect import emulated_rig
 from khepera_hil.control import EkmSteering, GotoConfig, goto
 from khepera_hil.ekm import ExtendedKohonenMap
 from khepera_hil.experiments import fig6_world, make_pairs
+from khepera_hil.robot import WheelSpeeds
 from sim.camera import CameraConfig
 
 MAX_OVERHEAD = 1.15
@@ -53,7 +55,7 @@ def analytic_map() -> ExtendedKohonenMap:
     return ExtendedKohonenMap(6, 6, 2, 2, seed=0).fit(X, Y)
 
 
-def closed_loop(size: tuple[int, int], ekm: ExtendedKohonenMap) -> tuple[float, dict, list[int]]:
+def closed_loop(size: tuple[int, int], ekm: ExtendedKohonenMap) -> tuple[float, dict, list]:
     """Seconds per step of the camera-mode loop and the time spent per stage."""
     totals: dict[str, float] = defaultdict(float)
     world = fig6_world(0)
@@ -65,7 +67,7 @@ def closed_loop(size: tuple[int, int], ekm: ExtendedKohonenMap) -> tuple[float, 
         setattr(rig.driver, name, timed(totals, "serial", getattr(rig.driver, name)))
     steering.choose = timed(totals, "ekm", steering.choose)
     steering.predict = timed(totals, "ekm", steering.predict)
-    steps: list[int] = []
+    sent: list[list[WheelSpeeds]] = []
     loop_s = 0.0
     with rig:
         for start, target in make_pairs(PAIRS, 0, (world.arena_w_mm, world.arena_h_mm)):
@@ -74,38 +76,39 @@ def closed_loop(size: tuple[int, int], ekm: ExtendedKohonenMap) -> tuple[float, 
             rig.clock.sleep(0.05)
             rig.tracker.reset()
             t0 = time.perf_counter()
-            steps.append(goto(rig, steering, None, GotoConfig()).steps)
+            result = goto(rig, steering, None, GotoConfig())
             loop_s += time.perf_counter() - t0
-    n = sum(steps)
-    return loop_s / n, {k: v / n for k, v in totals.items()}, steps
+            sent.append([r.sent for r in result.records])
+    n = sum(len(speeds) for speeds in sent)
+    return loop_s / n, {k: v / n for k, v in totals.items()}, sent
 
 
-def open_loop(size: tuple[int, int], steps_per_pair: list[int]) -> float:
+def open_loop(size: tuple[int, int], sent: list[list[WheelSpeeds]]) -> float:
     """Seconds per step of the same sensing and acting without a controller (the baseline).
 
-    Same pairs, same number of steps each, same calls: a camera fix, a proximity read, a
-    speed command, ``dt`` of simulated time; the speeds are fixed instead of chosen.
+    Same pairs, and per step the same calls: a camera fix, a proximity read, the speeds the
+    controller sent at that step, ``dt`` of simulated time; then the final fix and the stop.
     """
     world = fig6_world(0)
     rig = emulated_rig(world, camera_config=CameraConfig(width_px=size[0], height_px=size[1]))
     pairs = make_pairs(PAIRS, 0, (world.arena_w_mm, world.arena_h_mm))
     total_s, total_steps = 0.0, 0
     with rig:
-        for (start, target), steps in zip(pairs, steps_per_pair, strict=True):
+        for (start, target), speeds in zip(pairs, sent, strict=True):
             rig.world.set_pose(start)
             rig.world.target = target
             rig.clock.sleep(0.05)
             rig.tracker.reset()
             t0 = time.perf_counter()
-            for i in range(steps):
+            for s in speeds:
                 rig.observe()
                 rig.read_proximity()
-                rig.set_speeds(1 + i % 2, 1)
+                rig.set_speeds(s.left, s.right)
                 rig.clock.sleep(1.0)
             rig.observe()
             rig.stop()
             total_s += time.perf_counter() - t0
-            total_steps += steps
+            total_steps += len(speeds)
     return total_s / total_steps
 
 
@@ -122,12 +125,12 @@ def main() -> int:
     ekm = analytic_map()
     ok = True
     for size in ((1280, 720), (640, 360)):
-        (step_s, stages, steps), base_s = best_of_rounds(size, ekm)
+        (step_s, stages, sent), base_s = best_of_rounds(size, ekm)
         rest = step_s - sum(stages.values())
         ratio = step_s / base_s
         print(
             f"camera {size[0]}x{size[1]}: {1 / step_s:.1f} closed-loop steps/s "
-            f"({sum(steps)} steps over {PAIRS} pairs); open loop {1 / base_s:.1f} steps/s "
+            f"({sum(map(len, sent))} steps over {PAIRS} pairs); open loop {1 / base_s:.1f} steps/s "
             f"(best of {ROUNDS} alternating rounds)"
         )
         for stage in ("render", "track", "ekm", "serial"):
