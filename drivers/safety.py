@@ -58,7 +58,10 @@ class StopGuard:
             log.debug("not in the main thread: motors are stopped at exit but not on signals")
             return
         for sig in self._signals:
-            self._previous[sig] = signal.getsignal(sig)
+            previous = signal.getsignal(sig)
+            if previous == signal.SIG_IGN:
+                continue  # ignored on purpose (nohup, a background job): stopping would not stick
+            self._previous[sig] = previous
             signal.signal(sig, self._on_signal)
 
     def uninstall(self) -> None:

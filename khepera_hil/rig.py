@@ -120,8 +120,6 @@ class Rig(Robot):
         self.recorder.log_frame(frame, obs, self.tracker.detections)
         if obs.robot is not None:
             self.recorder.log_pose("camera", obs.robot)
-        if obs.target is not None:
-            self.recorder.log_target(obs.target)
         return obs
 
     def close(self) -> None:

@@ -31,13 +31,16 @@ def test_guard_stops_then_chains_to_the_previous_handler():
 
 
 def test_guard_leaves_an_ignored_signal_ignored():
+    # a job started with nohup or in the background ignores SIGINT: stopping the motors on it
+    # would not stick (the program drives on), so the guard leaves such a signal alone
     calls: list[str] = []
     previous = signal.signal(signal.SIGUSR2, signal.SIG_IGN)
     try:
         guard = StopGuard(lambda: calls.append("stop"), signals=[signal.SIGUSR2])
         guard.install()
-        os.kill(os.getpid(), signal.SIGUSR2)  # would kill the test run if chained to SIG_DFL
-        assert calls == ["stop"]
+        assert signal.getsignal(signal.SIGUSR2) == signal.SIG_IGN
+        os.kill(os.getpid(), signal.SIGUSR2)
+        assert calls == []
         guard.uninstall()
         assert signal.getsignal(signal.SIGUSR2) == signal.SIG_IGN
     finally:

@@ -226,6 +226,8 @@ def emulated(tmp_path_factory):
             rig.mark_step(step)
             run.truth.append(rig.world.pose())
             obs = rig.observe()
+            if obs.target is not None:
+                recorder.log_target(obs.target)  # the goal, as a controller logs it
             pose = obs.robot or run.truth[-1]
             phi, rho = pose.bearing_to(EMULATED_TARGET)
             run.sent.append(rig.set_speeds(3 + 0.02 * rho - 5 * phi, 3 + 0.02 * rho + 5 * phi))
