@@ -34,7 +34,7 @@ from types import TracebackType
 import serial
 
 from drivers import protocol
-from drivers.protocol import BAUD_RATES
+from drivers.protocol import BAUD_RATES  # Khepera I modes 1/2/3; the Khepera II adds 57600, 115200
 from drivers.safety import StopGuard
 from khepera_hil.clock import Clock
 from khepera_hil.robot import LinkError, WheelSpeeds
@@ -42,7 +42,6 @@ from khepera_hil.robot import LinkError, WheelSpeeds
 log = logging.getLogger(__name__)
 traffic_log = logging.getLogger("khepera_hil.traffic")
 
-"""Khepera I running modes 1/2/3 give 9600/19200/38400; the Khepera II adds 57600 and 115200."""
 TERMINATORS = (b"\n", b"\r", b"\r\n")
 BITS_PER_CHAR = 11
 """1 start + 8 data + 2 stop bits."""
@@ -336,7 +335,12 @@ class Khepera:
             finally:
                 self._connecting = False
             self.versions_info = versions
-            log.info("Khepera on %s: BIOS %s, protocol %s", self.port_name, *_pair(versions))
+            log.info(
+                "Khepera on %s: BIOS %s, protocol %s",
+                self.port_name,
+                versions.bios,
+                versions.protocol,
+            )
             return versions
 
     def close(self) -> None:
@@ -673,18 +677,17 @@ class Khepera:
         """Drain, then prove the line is in step: a probe of another letter must be answered."""
         probe = "B" if letter != "B" else "E"
         line = protocol.encode_command(probe, terminator=self.terminator)
-        command = probe
         for _ in range(2):
             try:
                 self._drain()
                 _, reply = self._attempt_sync(line, probe)
             except _Failed as f:
-                self._emit(command, None, f, 0)
+                self._emit(probe, None, f, 0)
                 continue
             except (KheperaError, serial.SerialException, OSError) as e:
                 log.warning("resync on %s failed: %s", self.port_name, e)
                 return
-            self._emit(command, reply, None, 0)
+            self._emit(probe, reply, None, 0)
             return
 
     def _attempt_sync(self, line: bytes, letter: str) -> tuple[tuple, str]:
@@ -870,10 +873,6 @@ def _has_banner(text: str) -> bool:
     """A reset banner, also behind the noise a power glitch leaves on the line."""
     start = text.find(protocol.BANNER_FIRST)
     return start >= 0 and protocol.is_banner(text[start:])
-
-
-def _pair(v: Versions) -> tuple[str, str]:
-    return v.bios, v.protocol
 
 
 def _open_message(port: str, e: BaseException) -> str:
