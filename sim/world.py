@@ -85,13 +85,20 @@ _STEP_MM = 1.0  # travel of the centre per short step
 _RELEASE_MM = 0.25  # a contact ends when the body is this far from everything
 _IR_INSET_MM = 1.0  # rays start this far inside the rim, so a touching wall is still seen
 _IR_RAY_OFFSETS_RAD = np.radians(np.linspace(-70.0, 70.0, 29))
+_IR_RAY_WEIGHTS = ir_angular_response(_IR_RAY_OFFSETS_RAD)
+_RIM_ANGLES_RAD = np.array(SENSOR_RIM_ANGLES_RAD)
+_FACING_ANGLES_RAD = np.array(SENSOR_ANGLES_RAD)
 _ANALOG_FULL_V = 4.09  # 1024 counts
 _ANALOG_CHANNELS = 6
 _BATTERY_DRAIN_V_S = 1e-4
 
 
+def _is_number(v: Any) -> bool:
+    return not isinstance(v, bool) and isinstance(v, int | float)
+
+
 def _require(name: str, value: Any, *, positive: bool = False, nonnegative: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+    if not _is_number(value) or not math.isfinite(value):
         raise ValueError(f"{name} must be a finite number, got {value!r}")
     if positive and value <= 0:
         raise ValueError(f"{name} must be positive, got {value!r}")
@@ -631,10 +638,10 @@ class World:
     def _sensor_frames(self) -> tuple[np.ndarray, np.ndarray]:
         """Each sensor's floor position (8, 2) and facing angle (8,) for the current pose."""
         p = self._pose
-        rim = p.theta_rad + np.array(SENSOR_RIM_ANGLES_RAD)
+        rim = p.theta_rad + _RIM_ANGLES_RAD
         r = self.config.robot.body_radius_mm
         at = np.column_stack([p.x_mm + r * np.cos(rim), p.y_mm + r * np.sin(rim)])
-        return at, p.theta_rad + np.array(SENSOR_ANGLES_RAD)
+        return at, p.theta_rad + _FACING_ANGLES_RAD
 
     def _proximity_now(self, _t: float, rng: np.random.Generator) -> tuple[int, ...]:
         at, facing = self._sensor_frames()
@@ -643,7 +650,7 @@ class World:
         dirs = np.stack([np.cos(angles), np.sin(angles)], axis=-1)
         origins = np.broadcast_to(at[:, None, :], dirs.shape)
         d = self._scene.cast(origins, dirs) - _IR_INSET_MM
-        seen = ir_angular_response(_IR_RAY_OFFSETS_RAD)[None, :] * ir_distance_response(d)
+        seen = _IR_RAY_WEIGHTS[None, :] * ir_distance_response(d)
         raw = self._ir_gain * seen.max(axis=1)
         raw += rng.normal(0.0, self.config.sensors.ir_noise_counts, SENSOR_COUNT)
         return _counts(raw)
@@ -755,7 +762,7 @@ def _tables(data: dict[str, Any], key: str) -> list[dict[str, Any]]:
 
 
 def _number(value: Any, where: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
+    if not _is_number(value):
         raise ValueError(f"{where} must be a number, got {value!r}")
     return float(value)
 
@@ -814,7 +821,3 @@ def _lamp(table: dict[str, Any], where: str) -> Lamp:
         raise ValueError(f"{where}: path must be a list of [x_mm, y_mm] pairs, got {path!r}")
     table["path"] = tuple(Point(float(x), float(y)) for x, y in path)
     return _build(Lamp, table, where)
-
-
-def _is_number(v: Any) -> bool:
-    return not isinstance(v, bool) and isinstance(v, int | float)
