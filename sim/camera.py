@@ -20,6 +20,7 @@ import numpy as np
 
 from khepera_hil.robot import CameraError, Frame, FrameSource, Point, Pose
 from sim.world import RobotParams, World, arc_step
+from sim.world_geometry import disc_outline
 from vision.markers import (
     QUIET_ZONE_CELLS,
     MarkerLayout,
@@ -44,7 +45,7 @@ LAMP_RADIUS_MM = 12.0
 LAMP_GLOW_SIGMA_MM = 45.0
 LAMP_GLOW_LEVELS = 55.0
 WALL_THICKNESS_MM = 8.0
-BODY_RADIUS_MM = 27.5  # Khepera's 55 mm body, when there is no world to ask
+BODY_RADIUS_MM = RobotParams().body_radius_mm  # when there is no world to ask
 FLOOR_TEXELS_PER_MM = 1.0
 MAX_BLUR_SAMPLES = 48  # poses averaged for motion blur, at most
 
@@ -354,12 +355,13 @@ class SyntheticCamera(FrameSource):
         pts = np.asarray(points_mm, dtype=np.float64).reshape(-1, 1, 2)
         return cv2.perspectiveTransform(pts, self._plane_to_canvas(z_mm)).reshape(-1, 2)
 
-    def _roi(self, canvas_pts: np.ndarray, pad: float) -> tuple[int, int, int, int] | None:
+    def _roi(self, canvas_pts: np.ndarray) -> tuple[int, int, int, int] | None:
+        """The canvas box around the points (a pixel to spare), or None when off the canvas."""
         w, h = self._model.canvas_size
-        x0 = max(0, math.floor(canvas_pts[:, 0].min() - pad - 1))
-        y0 = max(0, math.floor(canvas_pts[:, 1].min() - pad - 1))
-        x1 = min(w, math.ceil(canvas_pts[:, 0].max() + pad + 2))
-        y1 = min(h, math.ceil(canvas_pts[:, 1].max() + pad + 2))
+        x0 = max(0, math.floor(canvas_pts[:, 0].min() - 1))
+        y0 = max(0, math.floor(canvas_pts[:, 1].min() - 1))
+        x1 = min(w, math.ceil(canvas_pts[:, 0].max() + 2))
+        y1 = min(h, math.ceil(canvas_pts[:, 1].max() + 2))
         return (x0, y0, x1, y1) if x1 > x0 and y1 > y0 else None
 
     def _card_canvas(
@@ -390,7 +392,7 @@ class SyntheticCamera(FrameSource):
 
     def _floor_card(self, marker_id: int, centre: Point) -> _Patch | None:
         """A marker card lying on the floor, top edge towards +y, reduced to canvas pixels."""
-        roi = self._roi(self._card_canvas(marker_id, centre, math.pi / 2, 0.0), 0.0)
+        roi = self._roi(self._card_canvas(marker_id, centre, math.pi / 2, 0.0))
         if roi is None:
             return None
         layer = self._warp_card(marker_id, centre, math.pi / 2, 0.0, roi)
@@ -400,7 +402,7 @@ class SyntheticCamera(FrameSource):
         """The robot (body cylinder, marker card on top) averaged over the poses it passes
         through during the exposure: that average is its motion blur."""
         outlines = [self._robot_outline(p) for p in poses]
-        roi = self._roi(np.vstack([np.vstack(o) for o in outlines]), 0.0)
+        roi = self._roi(np.vstack([np.vstack(o) for o in outlines]))
         if roi is None:
             return None
         s = self.config.supersample
@@ -414,7 +416,7 @@ class SyntheticCamera(FrameSource):
         """Canvas pixels of the body's floor circle, its top circle and the top card's corners."""
         world, z_top = self.world, self.layout.robot_height_mm
         radius = world.config.robot.body_radius_mm if world is not None else BODY_RADIUS_MM
-        circle = _circle(pose.point, radius)
+        circle = disc_outline(pose.x_mm, pose.y_mm, radius)
         card = self._card_canvas(self.layout.robot_id, pose.point, pose.theta_rad, z_top)
         return self._to_canvas(circle, 0.0), self._to_canvas(circle, z_top), card
 
@@ -459,7 +461,8 @@ class SyntheticCamera(FrameSource):
         if x1 > x0 and y1 > y0:
             part = glow[y0 - cy + r : y1 - cy + r, x0 - cx + r : x1 - cx + r]
             canvas[y0:y1, x0:x1] = cv2.add(canvas[y0:y1, x0:x1], part)
-        _fill(canvas, self._to_canvas(_circle(lamp, LAMP_RADIUS_MM), 0.0), LAMP_BGR)
+        bulb = disc_outline(lamp.x_mm, lamp.y_mm, LAMP_RADIUS_MM)
+        _fill(canvas, self._to_canvas(bulb, 0.0), LAMP_BGR)
 
     def _draw_obstacle(self, canvas: np.ndarray, outline: np.ndarray) -> None:
         """An obstacle: its floor outline extruded to obstacle_height_mm, sides then top."""
@@ -532,13 +535,7 @@ def _build_model(cfg: CameraConfig, layout: MarkerLayout) -> _Model:
     rvec, _ = cv2.Rodrigues(rotation)
     dist = np.array([cfg.k1, cfg.k2, 0.0, 0.0, 0.0])
     focal = cfg.focal_px or _fit_focal(cfg, layout, rvec, tvec, dist)
-    k = np.array(
-        [
-            [focal, 0.0, (cfg.width_px - 1) / 2.0],
-            [0.0, focal, (cfg.height_px - 1) / 2.0],
-            [0.0, 0.0, 1.0],
-        ]
-    )
+    k = _intrinsic_matrix(cfg.width_px, cfg.height_px, focal)
     (ox, oy), size, map1, map2 = _distortion_maps(
         cfg.width_px, cfg.height_px, focal, cfg.k1, cfg.k2
     )
@@ -546,6 +543,12 @@ def _build_model(cfg: CameraConfig, layout: MarkerLayout) -> _Model:
     return _Model(
         k, dist, rvec.reshape(3), tvec.reshape(3), rotation, (ox, oy), size, map1, map2, gain
     )
+
+
+def _intrinsic_matrix(width_px: int, height_px: int, focal_px: float) -> np.ndarray:
+    """Square pixels, principal point at the image centre."""
+    cx, cy = (width_px - 1) / 2.0, (height_px - 1) / 2.0
+    return np.array([[focal_px, 0.0, cx], [0.0, focal_px, cy], [0.0, 0.0, 1.0]])
 
 
 def _extrinsics(cfg: CameraConfig, layout: MarkerLayout) -> tuple[np.ndarray, np.ndarray]:
@@ -596,13 +599,7 @@ def _distortion_maps(
 ) -> tuple[tuple[int, int], tuple[int, int], np.ndarray, np.ndarray]:
     """The lens as a remap: for every output (distorted) pixel, the undistorted canvas pixel it
     sees; with the canvas origin and size that cover them all. Cached: it takes a while."""
-    k = np.array(
-        [
-            [focal_px, 0.0, (width_px - 1) / 2.0],
-            [0.0, focal_px, (height_px - 1) / 2.0],
-            [0.0, 0.0, 1.0],
-        ]
-    )
+    k = _intrinsic_matrix(width_px, height_px, focal_px)
     xs, ys = np.meshgrid(
         np.arange(width_px, dtype=np.float64), np.arange(height_px, dtype=np.float64)
     )
@@ -734,11 +731,6 @@ def _square(centre: Point, side_mm: float, heading_rad: float) -> np.ndarray:
     h = side_mm / 2 * math.sqrt(2)
     angles = heading_rad + math.pi / 4 + np.arange(4) * math.pi / 2
     return np.column_stack([centre.x_mm + h * np.cos(angles), centre.y_mm + h * np.sin(angles)])
-
-
-def _circle(centre: Point, r_mm: float, n: int = 48) -> np.ndarray:
-    a = np.linspace(0.0, 2 * math.pi, n, endpoint=False)
-    return np.column_stack([centre.x_mm + r_mm * np.cos(a), centre.y_mm + r_mm * np.sin(a)])
 
 
 def _thick_segment(seg: np.ndarray, thickness_mm: float) -> np.ndarray:

@@ -50,10 +50,7 @@ class Circle:
 
     def outline(self, n: int = 48) -> np.ndarray:
         """A closed polygon (n, 2) around the circle."""
-        a = np.linspace(0.0, math.tau, n, endpoint=False)
-        return np.column_stack(
-            [self.x_mm + self.r_mm * np.cos(a), self.y_mm + self.r_mm * np.sin(a)]
-        )
+        return disc_outline(self.x_mm, self.y_mm, self.r_mm, n)
 
 
 @dataclass(frozen=True)
@@ -158,8 +155,9 @@ Obstacle = Circle | Box | Segment
 
 
 def disc_outline(x_mm: float, y_mm: float, r_mm: float, n: int = 48) -> np.ndarray:
-    """A closed polygon (n, 2) around a disc, for drawing the robot's body."""
-    return Circle(x_mm, y_mm, r_mm).outline(n)
+    """A closed polygon (n, 2) of ``n`` points around a disc (a post, the body, a lamp)."""
+    a = np.linspace(0.0, math.tau, n, endpoint=False)
+    return np.column_stack([x_mm + r_mm * np.cos(a), y_mm + r_mm * np.sin(a)])
 
 
 class Scene:
