@@ -380,15 +380,6 @@ class Recorder:
             ),
         )
 
-    def log_lamps(self, lamps: Sequence[Point]) -> None:
-        """Lamp positions now (for moving lamps)."""
-        if self._stream is None:
-            return
-        self._now()
-        self._stream.log(
-            "world/lamps", self._rr.Points2D([[p.x_mm, p.y_mm] for p in lamps], radii=12.0)
-        )
-
     def log_pose(self, kind: str, pose: Pose) -> None:
         """A pose estimate ("truth", "camera" or "believed") as an arrow; grows its trajectory."""
         if self._stream is None:
