@@ -140,8 +140,8 @@ def arena_of(robot: Robot) -> tuple[float, float]:
 
 
 def _example(sent: WheelSpeeds, dt_s: float, before: Observation, after: Observation) -> Example:
-    theta, delta = displacement(before.robot, after.robot)
     b, a = before.robot, after.robot
+    theta, delta = displacement(b, a)
     return Example(
         wl=sent.left,
         wr=sent.right,
@@ -170,9 +170,14 @@ def _sighting(robot: Robot, max_lost: int, stats: CollectStats) -> Observation:
     raise CollectError(f"robot not seen in {max_lost + 1} frames in a row: {obs.detail}")
 
 
+def _wall_distance_mm(pose: Pose, arena_mm: tuple[float, float]) -> float:
+    """Distance from the pose to the nearest arena wall."""
+    w, h = arena_mm
+    return min(pose.x_mm, pose.y_mm, w - pose.x_mm, h - pose.y_mm)
+
+
 def _near_wall(pose: Pose, c: CollectConfig) -> bool:
-    w, h = c.arena_mm
-    return min(pose.x_mm, pose.y_mm, w - pose.x_mm, h - pose.y_mm) < c.margin_mm
+    return _wall_distance_mm(pose, c.arena_mm) < c.margin_mm
 
 
 AHEAD_SENSORS = (1, 2, 3, 4)
@@ -200,10 +205,8 @@ def _recover(robot: Robot, c: CollectConfig, stats: CollectStats) -> Observation
     clear = c.margin_mm + 0.25 * (min(w, h) / 2 - c.margin_mm)
     obs = _sighting(robot, c.max_lost, stats)
     for _ in range(c.recovery_steps):
-        pose = obs.robot
-        phi, rho = pose.bearing_to(centre)
-        inner = min(pose.x_mm, pose.y_mm, w - pose.x_mm, h - pose.y_mm)
-        if inner >= clear or rho < 30.0:
+        phi, rho = obs.robot.bearing_to(centre)
+        if _wall_distance_mm(obs.robot, c.arena_mm) >= clear or rho < 30.0:
             robot.set_speeds(0, 0)
             return obs
         if abs(phi) > 0.3:
