@@ -7,7 +7,7 @@ import signal
 import sys
 import threading
 
-from khepera_hil.commands.probe import BAUD_RATES
+from drivers.protocol import BAUD_RATES
 
 DESCRIPTION = (
     "Start the built-in emulator on a pseudo-terminal and print its path (alone, on the first "
