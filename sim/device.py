@@ -69,7 +69,6 @@ class KheperaDevice:
         self.on_serial: Callable[[int], None] | None = None
         """Called with the new baud rate when the ``serial <baud>`` tool is used."""
         self._lock = threading.RLock()
-        self._assembler = LineAssembler(MAX_LINE)
         self.resets = 0
         """How many times the device was reset since power-on."""
         self._power_on()
