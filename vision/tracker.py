@@ -235,7 +235,7 @@ class Tracker:
     def _detect_in(self, image: np.ndarray, rois: list[Roi] | None) -> Detections:
         if rois is None:
             corners, ids, _ = self._detector.detectMarkers(image)
-            return _detections(corners, ids, (0, 0), (), True)
+            return _detections(corners, ids, (0, 0), True)
         all_corners: list[np.ndarray] = []
         all_ids: list[int] = []
         full_side = max(image.shape[:2])
@@ -245,7 +245,7 @@ class Tracker:
             self._roi_params.minMarkerPerimeterRate = min(rate, 1.0)
             self._roi_detector.setDetectorParameters(self._roi_params)
             corners, ids, _ = self._roi_detector.detectMarkers(image[y0:y1, x0:x1])
-            found = _detections(corners, ids, (x0, y0), (), False)
+            found = _detections(corners, ids, (x0, y0), False)
             all_corners.extend(found.corners)
             all_ids.extend(found.ids)
         ids, corners = _dedupe(all_ids, all_corners)
@@ -337,13 +337,14 @@ def _detector_params() -> cv2.aruco.DetectorParameters:
 
 
 def _detections(
-    corners: tuple[np.ndarray, ...], ids: np.ndarray | None, offset: tuple[int, int], rois, full
+    corners: tuple[np.ndarray, ...], ids: np.ndarray | None, offset: tuple[int, int], full: bool
 ) -> Detections:
+    """OpenCV's detections of an image region at ``offset`` in whole-frame pixels."""
     if ids is None or len(ids) == 0:
-        return Detections((), (), rois, full)
+        return Detections((), (), (), full)
     shift = np.array(offset, dtype=np.float64)
     pts = tuple(np.asarray(c, dtype=np.float64).reshape(4, 2) + shift for c in corners)
-    return Detections(tuple(int(i) for i in ids.reshape(-1)), pts, rois, full)
+    return Detections(tuple(int(i) for i in ids.reshape(-1)), pts, (), full)
 
 
 def _dedupe(ids: list[int], corners: list[np.ndarray]) -> tuple[tuple[int, ...], tuple]:
