@@ -12,6 +12,7 @@ pinhole whose focal length is estimated from the view: the parallax correction i
 
 from __future__ import annotations
 
+import functools
 import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -302,18 +303,21 @@ class FloorMapping:
     marker_ids: tuple[int, ...]
     approximate: bool = False
 
+    @functools.cached_property
+    def _rotation(self) -> np.ndarray:
+        """Floor-to-camera rotation matrix (of ``rvec``), computed once per mapping."""
+        return cv2.Rodrigues(self.rvec)[0]
+
     @property
     def camera_center_mm(self) -> np.ndarray:
         """The camera's optical centre in floor coordinates (x, y, height), millimetres."""
-        rot, _ = cv2.Rodrigues(self.rvec)
-        return (-rot.T @ self.tvec).reshape(3)
+        return (-self._rotation.T @ self.tvec).reshape(3)
 
     def image_to_floor(self, pixels: np.ndarray, z_mm: float = 0.0) -> np.ndarray:
         """Raw pixels (n,2) -> floor x, y (n,2) of the points at height ``z_mm`` they show."""
         pixels = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
-        rot, _ = cv2.Rodrigues(self.rvec)
-        c = (-rot.T @ self.tvec).reshape(3)
-        rays = self.intrinsics.rays(pixels) @ rot  # each row: rot.T @ ray
+        c = self.camera_center_mm
+        rays = self.intrinsics.rays(pixels) @ self._rotation  # each row: rot.T @ ray
         s = (z_mm - c[2]) / rays[:, 2]
         return c[:2] + rays[:, :2] * s[:, None]
 
