@@ -337,12 +337,13 @@ def run_fig6(
     if ekm is None:
         ekm, model_info = collect_and_train(out, c, progress)
     world = fig6_world(c.seed)
-    todo = {**(CONDITIONS if conditions is None else conditions)}
+    arena = (world.arena_w_mm, world.arena_h_mm)
+    todo = CONDITIONS if conditions is None else conditions
     todo_base = BASELINES if baselines is None else baselines
     all_runs = _run_all(
         {**todo, **todo_base},
         ekm,
-        make_pairs(c.pairs, c.seed, (world.arena_w_mm, world.arena_h_mm)),
+        make_pairs(c.pairs, c.seed, arena),
         c,
         progress,
     )
@@ -363,7 +364,7 @@ def run_fig6(
     }
     result["targets"] = check_targets(result)
     (out / "fig6.json").write_text(json.dumps(result, indent=2))
-    plot_fig6(all_runs, out / "fig6.png")
+    plot_fig6(all_runs, out / "fig6.png", arena_mm=arena)
     return result
 
 
@@ -443,7 +444,13 @@ def describe_fig6(result: dict[str, Any], out_dir: Path) -> str:
     return "\n".join(lines)
 
 
-def plot_fig6(all_runs: dict[str, list[Run]], path: Path, shown: int = 4) -> Path:
+def plot_fig6(
+    all_runs: dict[str, list[Run]],
+    path: Path,
+    shown: int = 4,
+    *,
+    arena_mm: tuple[float, float] = (1000.0, 750.0),
+) -> Path:
     """Trajectory panels like the paper's Figure 6: start, target, true and believed paths."""
     import matplotlib
 
@@ -468,8 +475,8 @@ def plot_fig6(all_runs: dict[str, list[Run]], path: Path, shown: int = 4) -> Pat
         ax.set_title(
             f"{name}\n15 mm: {m['success_15mm']:.2f}  path x{m['path_ratio']:.2f}", fontsize=9
         )
-        ax.set_xlim(0, 1000)
-        ax.set_ylim(0, 750)
+        ax.set_xlim(0, arena_mm[0])
+        ax.set_ylim(0, arena_mm[1])
         ax.set_aspect("equal")
         ax.tick_params(labelsize=7)
     for ax in axes.flat[len(names) :]:
