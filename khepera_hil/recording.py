@@ -23,6 +23,7 @@ Entity layout (stable; ``khepera_hil.inspect_rrd`` reads it back)::
     ekm/map/output, .../winner                     the lattice on the output plane
     serial/log                                     every command and reply; errors, retries WARN
     events                                         free text events
+    trial                                          trial index at the step a new trial starts
     summary                                        final numbers as JSON (static)
 
 Timelines: ``step`` (sequence), ``sim_time`` (duration, robot seconds), ``wall_time``.
