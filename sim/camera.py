@@ -263,30 +263,9 @@ class SyntheticCamera(FrameSource):
         noise: bool = True,
     ) -> np.ndarray:
         """A ChArUco board held at pose (rvec, tvec; board units) in front of this camera, BGR."""
+        tex, tex_to_board = _board_texture(board)
         with self._lock:
             m, s = self._model, 2
-            cols, rows = board.getChessboardSize()
-            sq = float(board.getSquareLength())
-            texels = 48
-            tex = board.generateImage((cols * texels, rows * texels), marginSize=0, borderBits=1)
-            tex = cv2.copyMakeBorder(
-                tex,
-                texels // 2,
-                texels // 2,
-                texels // 2,
-                texels // 2,
-                cv2.BORDER_CONSTANT,
-                value=255,
-            )
-            tex = _paper(tex)
-            per_unit = texels / sq
-            tex_to_board = np.array(
-                [
-                    [1 / per_unit, 0, (0.5 - texels / 2) / per_unit],
-                    [0, 1 / per_unit, (0.5 - texels / 2) / per_unit],
-                    [0, 0, 1],
-                ]
-            )
             rot, _ = cv2.Rodrigues(np.asarray(rvec, dtype=np.float64).reshape(3))
             t = np.asarray(tvec, dtype=np.float64).reshape(3)
             ox, oy = m.canvas_origin
@@ -296,7 +275,7 @@ class SyntheticCamera(FrameSource):
             w, h = m.canvas_size
             warp = _ss_transform(0, 0, s) @ board_to_canvas @ tex_to_board
             bgra = cv2.warpPerspective(
-                _bgra(tex),
+                tex,
                 warp,
                 (w * s, h * s),
                 flags=cv2.INTER_LINEAR,
@@ -699,6 +678,19 @@ def _card_texture(layout: MarkerLayout, marker_id: int) -> tuple[np.ndarray, flo
         marker_id, layout.corner_side_mm
     )
     return _bgra(_paper(grey)), card_side_mm(layout, side)
+
+
+def _board_texture(board: cv2.aruco.CharucoBoard) -> tuple[np.ndarray, np.ndarray]:
+    """(BGRA texture, texture pixels to board units) of a printed board, half a square of margin."""
+    texels = 48
+    cols, rows = board.getChessboardSize()
+    grey = board.generateImage((cols * texels, rows * texels), marginSize=0, borderBits=1)
+    q = texels // 2
+    grey = cv2.copyMakeBorder(grey, q, q, q, q, cv2.BORDER_CONSTANT, value=255)
+    per_unit = texels / float(board.getSquareLength())
+    off = (0.5 - texels / 2) / per_unit
+    tex_to_board = np.array([[1 / per_unit, 0, off], [0, 1 / per_unit, off], [0, 0, 1]])
+    return _bgra(_paper(grey)), tex_to_board
 
 
 def _paper(grey: np.ndarray) -> np.ndarray:
