@@ -67,8 +67,9 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.exists() and out.stat().st_size > 0 and not args.resume:
         args.parser.error(f"{out} exists; pass --resume to continue it or choose another --out")
-    if args.resume and count_examples(out) >= args.n:
-        print(f"collect: {out} already holds {count_examples(out)} examples", file=sys.stderr)
+    held = count_examples(out) if args.resume else 0
+    if args.resume and held >= args.n:
+        print(f"collect: {out} already holds {held} examples", file=sys.stderr)
         return 0
     out.parent.mkdir(parents=True, exist_ok=True)
     with open_robot(args, "collect") as robot, DatasetWriter(out, resume=args.resume) as writer:
