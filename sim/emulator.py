@@ -35,6 +35,7 @@ class Emulator:
         *,
         transport: str = "pty",
         baud: int | None = None,
+        robot_baud: int | None = None,
         firmware_delay_s: float = 0.0,
         faults: FaultConfig | None = None,
         name: str | None = None,
@@ -42,8 +43,8 @@ class Emulator:
     ) -> None:
         if transport not in TRANSPORTS:
             raise ValueError(f"transport must be one of {TRANSPORTS}, got {transport!r}")
-        if baud is not None and transport != "pty":
-            raise ValueError("baud-rate pacing needs the pty transport")
+        if (baud is not None or robot_baud is not None) and transport != "pty":
+            raise ValueError("baud-rate pacing and a running-mode rate need the pty transport")
         self.world = world if world is not None else _default_world()
         self.device = KheperaDevice(self.world, turrets=turrets)
         self.link = DeviceLink(self.device, faults, firmware_delay_s)
@@ -51,7 +52,7 @@ class Emulator:
         self._pty: PtyTransport | None = None
         self._name: str | None = None
         if transport == "pty":
-            self._pty = PtyTransport(self.link, baud=baud)
+            self._pty = PtyTransport(self.link, baud=baud, robot_baud=robot_baud)
             self.device.on_serial = self._set_baud
             self.port = self._pty.path
         else:
@@ -69,9 +70,19 @@ class Emulator:
         """The pacing baud rate of the pty (None: as fast as possible)."""
         return self._pty.baud if self._pty else None
 
+    @property
+    def robot_baud(self) -> int | None:
+        """The robot's running-mode rate (None: it understands a host at any rate)."""
+        return self._pty.robot_baud if self._pty else None
+
     def _set_baud(self, baud: int) -> None:
-        if self._pty is not None and self._pty.baud is not None:
+        """The ``serial`` tool: the robot now listens (and the line is paced) at ``baud``."""
+        if self._pty is None:
+            return
+        if self._pty.baud is not None:
             self._pty.baud = baud
+        if self._pty.robot_baud is not None:
+            self._pty.robot_baud = baud
 
     def close(self) -> None:
         """Stop the motors and stop serving (idempotent)."""

@@ -4,6 +4,10 @@ Both ends are raw (no echo, no CR/LF translation). The transport keeps its own s
 open, so a client may close and reopen the port at will. With ``baud`` set, each character costs
 11 bit times on the wire in each direction: the robot sees a command byte only once it would
 have arrived, and its reply bytes leave no faster than the line allows (wall time).
+
+With ``robot_baud`` set (the robot's running mode), the transport reads the line settings the
+host gave the pty (termios, shared by both ends) on every chunk: a host at another rate gets
+garbage back and the robot hears no command, as on a real serial line at the wrong speed.
 """
 
 from __future__ import annotations
@@ -14,6 +18,7 @@ import itertools
 import logging
 import os
 import select
+import termios
 import threading
 import time
 import tty
@@ -23,6 +28,12 @@ from sim.link import DeviceLink
 BITS_PER_CHAR = 11
 _POLL_S = 0.05
 _LINE_END = (0x0A, 0x0D)
+_MISHEARD = b"z,Command not found\r\n"
+"""What the robot answers to the noise a mis-clocked host's line becomes."""
+_TERMIOS_BAUD = {
+    getattr(termios, f"B{rate}"): rate
+    for rate in (1200, 2400, 4800, 9600, 19200, 38400, 57600, 115200, 230400)
+}
 log = logging.getLogger(__name__)
 
 
@@ -34,11 +45,16 @@ def char_time_s(baud: int | None) -> float:
 class PtyTransport:
     """Serves a :class:`DeviceLink` on a new pty from two threads (receive, send)."""
 
-    def __init__(self, link: DeviceLink, *, baud: int | None = None) -> None:
-        if baud is not None and baud <= 0:
-            raise ValueError(f"baud rate must be positive, got {baud}")
+    def __init__(
+        self, link: DeviceLink, *, baud: int | None = None, robot_baud: int | None = None
+    ) -> None:
+        for rate in (baud, robot_baud):
+            if rate is not None and rate <= 0:
+                raise ValueError(f"baud rate must be positive, got {rate}")
         self.link = link
         self.baud = baud
+        self.robot_baud = robot_baud
+        """The robot's running-mode rate; None: the robot understands a host at any rate."""
         self._master, self._slave = os.openpty()
         tty.setraw(self._master)
         tty.setraw(self._slave)
@@ -97,8 +113,15 @@ class PtyTransport:
             time.sleep(_POLL_S)
             return b""
 
+    def line_baud(self) -> int | None:
+        """The baud rate the host set on the pty (None if not a standard rate)."""
+        return _TERMIOS_BAUD.get(termios.tcgetattr(self._slave)[4])
+
     def _accept(self, data: bytes, t_read: float) -> None:
         """Feed bytes to the link no faster than the wire delivers them, line by line."""
+        if self.robot_baud is not None and self.line_baud() != self.robot_baud:
+            self._answer_misclocked(data, t_read)
+            return
         ct = self.char_time_s
         start = 0
         for i, b in enumerate(data):
@@ -109,6 +132,15 @@ class PtyTransport:
                 start = i + 1
         if start < len(data):
             self._schedule(self.link.receive(data[start:]), time.monotonic())
+
+    def _answer_misclocked(self, data: bytes, t_read: float) -> None:
+        """A host at the wrong rate: its bytes are noise to the robot, the reply noise to it."""
+        ends = sum(b in _LINE_END for b in data)
+        if ends:
+            noise = _garbled(_MISHEARD * ends)
+            with self._wake:
+                heapq.heappush(self._queue, (t_read, next(self._seq), noise))
+                self._wake.notify()
 
     def _schedule(self, chunks, t_ready: float) -> None:
         if not chunks:
@@ -169,6 +201,11 @@ class PtyTransport:
                 if e.errno not in (errno.EIO, errno.EBADF):
                     raise
                 return
+
+
+def _garbled(data: bytes) -> bytes:
+    """Bytes as a receiver clocked at another rate frames them: high-bit noise, never a line end."""
+    return bytes(0x80 | ((b * 37 + i * 11) & 0x7F) for i, b in enumerate(data))
 
 
 def _sleep_until(t: float) -> None:

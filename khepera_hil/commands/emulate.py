@@ -9,6 +9,9 @@ import threading
 
 from drivers.protocol import BAUD_RATES
 
+ROBOT_BAUD = 9600
+"""An emulated robot is in mode 1, as a Khepera is after power-on with the factory jumpers."""
+
 DESCRIPTION = (
     "Start the built-in emulator on a pseudo-terminal and print its path (alone, on the first "
     "line of stdout). Point the driver or `khepera-hil probe --port PATH` at it. Serves until "
@@ -25,7 +28,11 @@ def register(subparsers) -> None:
         type=int,
         default=None,
         choices=BAUD_RATES,
-        help="pace the line at this baud rate (8N2, 11 bits a character); default: no pacing",
+        help=(
+            "the robot's running-mode rate: a host at another rate reads garbage, as on a real "
+            "line (default 9600, mode 1); given, the line is also paced at it (8N2, 11 bits a "
+            "character); not given, replies come as fast as possible"
+        ),
     )
     p.add_argument(
         "--world",
@@ -92,7 +99,11 @@ def run(args: argparse.Namespace) -> int:
     world = World(config, WallClock(scale=args.time_scale))
     stop = _stop_on_signals()
     with Emulator(
-        world, baud=args.baud, firmware_delay_s=args.firmware_delay, faults=faults
+        world,
+        baud=args.baud,
+        robot_baud=args.baud or ROBOT_BAUD,
+        firmware_delay_s=args.firmware_delay,
+        faults=faults,
     ) as emu:
         camera = _serve_camera(world, args) if args.camera_port is not None else None
         try:
@@ -178,7 +189,7 @@ def _serve_camera(world, args: argparse.Namespace):
 
 
 def _describe(args: argparse.Namespace, port: str, camera_url: str | None) -> None:
-    pacing = f"{args.baud} baud" if args.baud else "no pacing"
+    pacing = f"{args.baud} baud, paced" if args.baud else f"{ROBOT_BAUD} baud, no pacing"
     faults = f", faults {args.fault}" if args.fault else ""
     print(
         f"khepera-hil emulate: serving on {port} ({pacing}, time x{args.time_scale:g}{faults}); "

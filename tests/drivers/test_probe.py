@@ -8,7 +8,7 @@ import json
 import pytest
 from driver_peers import CannedRobot, PtyPeer
 
-from drivers.khepera import PortError
+from drivers.khepera import KheperaError, PortError
 from khepera_hil.commands import probe
 from sim.emulator import Emulator
 
@@ -50,3 +50,10 @@ def test_probe_refuses_unsupported_baud_rates(capsys):
     with pytest.raises(SystemExit):
         _parse(["probe", "--port", "x", "--baud", "4800"])
     assert "invalid choice" in capsys.readouterr().err
+
+
+def test_probe_at_another_rate_than_the_robots_fails_with_the_running_mode_hint():
+    with Emulator(robot_baud=9600) as emu:
+        with pytest.raises(KheperaError, match=r"running mode \(mode 1 = 9600"):
+            probe.run(_parse(["probe", "--port", emu.port, "--baud", "38400"]))
+        assert probe.run(_parse(["probe", "--port", emu.port, "--json"])) == 0

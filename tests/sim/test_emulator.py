@@ -162,6 +162,20 @@ def test_probe_in_another_process_reads_the_emulator():
     assert code == 0 and "Traceback" not in err
 
 
+def test_emulate_is_a_9600_baud_robot_by_default():
+    proc, path = start_cli("emulate")
+    try:
+        with serial.Serial(path, 9600, timeout=2) as port:
+            assert ask(port, b"B\n") == b"b,5.02,5.01\r\n"
+        with serial.Serial(path, 38400, timeout=0.3) as port:
+            port.write(b"B\n")
+            noise = port.read(100)
+        assert noise and b"b,5.02" not in noise
+    finally:
+        code, err = stop_cli(proc, signal.SIGTERM)
+    assert code == 0 and "9600 baud" in err
+
+
 def test_probe_on_a_missing_port_prints_one_line():
     done = run_cli("probe", "--port", "/dev/nonexistent-khepera")
     assert done.returncode == 1 and done.stdout == ""

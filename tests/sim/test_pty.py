@@ -181,3 +181,27 @@ def test_firmware_delay(device):
 def test_bad_baud_is_refused(device):
     with pytest.raises(ValueError, match="baud"):
         PtyTransport(DeviceLink(device), baud=0)
+
+
+def test_a_host_at_the_wrong_rate_reads_garbage_and_the_robot_hears_no_command(device):
+    transport = PtyTransport(DeviceLink(device), robot_baud=9600)
+    try:
+        with serial.Serial(transport.path, 38400, timeout=0.3) as port:
+            assert transport.line_baud() == 38400
+            port.write(b"D,10,10\n")
+            noise = port.read(100)
+            assert noise and b"\n" not in noise and b"\r" not in noise
+            assert all(b >= 0x80 for b in noise)
+            assert device.world.measured_speed() == (0, 0)
+            port.baudrate = 9600  # the right running mode: the same robot answers
+            port.reset_input_buffer()
+            port.write(b"B\n")
+            assert port.read_until(b"\r\n") == b"b,5.02,5.01\r\n"
+    finally:
+        transport.close()
+
+
+def test_without_a_robot_rate_any_host_rate_is_understood(pty):
+    with serial.Serial(pty.path, 115200, timeout=1.0) as port:
+        port.write(b"B\n")
+        assert port.read_until(b"\r\n") == b"b,5.02,5.01\r\n"
