@@ -1,0 +1,221 @@
+"""The synthetic camera's geometry: its config, pinhole model, lens remap and lighting.
+
+Everything here is fixed for one camera config: the intrinsics and extrinsics, the undistorted
+*canvas* the scene is drawn on (large enough that the lens sees nothing outside it), the remap
+tables that bend the canvas through the lens, and the smooth uneven light on the canvas.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from vision.markers import MarkerLayout, card_side_mm
+
+Roi = tuple[int, int, int, int]
+"""A box of pixels: x0, y0, x1, y1 (exclusive)."""
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """The synthetic camera: image size, where it hangs, its lens, and how imperfect it is."""
+
+    width_px: int = 1280
+    height_px: int = 720
+    height_mm: float = 1500.0  # optical centre above the floor
+    tilt_deg: float = 5.0  # optical axis off vertical
+    tilt_axis_deg: float = 0.0  # floor direction of the tilt axis, CCW from +x (right-hand rule)
+    yaw_deg: float = 0.0  # camera turned about the vertical
+    aim_mm: tuple[float, float] | None = None  # floor point on the optical axis; None = centre
+    focal_px: float | None = None  # None: fit the arena and corner markers inside fit_margin
+    fit_margin: float = 0.05  # fraction of each image side left free when fitting the focal
+    k1: float = -0.1
+    k2: float = 0.0
+    noise_sigma: float = 3.0  # grey levels of luminance noise
+    motion_blur: bool = True
+    blur_px: float | None = None  # fixed blur length along the heading (tests); None: velocity
+    exposure_s: float = 0.01
+    uneven_light: bool = True
+    seed: int = 0
+    fps: float = 30.0
+    obstacle_height_mm: float = 50.0
+    supersample: int = 4
+
+    def __post_init__(self) -> None:
+        checks = {
+            "width_px": self.width_px >= 16,
+            "height_px": self.height_px >= 16,
+            "height_mm": self.height_mm > 0,
+            "tilt_deg": abs(self.tilt_deg) < 60,
+            "focal_px": self.focal_px is None or self.focal_px > 0,
+            "fit_margin": 0 <= self.fit_margin < 0.5,
+            "noise_sigma": self.noise_sigma >= 0,
+            "blur_px": self.blur_px is None or self.blur_px >= 0,
+            "exposure_s": self.exposure_s >= 0,
+            "fps": self.fps > 0,
+            "obstacle_height_mm": self.obstacle_height_mm >= 0,
+            "supersample": 1 <= self.supersample <= 8,
+        }
+        bad = [name for name, ok in checks.items() if not ok]
+        if bad:
+            values = ", ".join(f"{n}={getattr(self, n)!r}" for n in bad)
+            raise ValueError(f"bad camera config: {values}")
+
+
+@dataclass(frozen=True)
+class CameraModel:
+    """The camera's geometry: intrinsics, extrinsics, the undistorted canvas around the image."""
+
+    camera_matrix: np.ndarray
+    dist_coeffs: np.ndarray
+    rvec: np.ndarray
+    tvec: np.ndarray
+    rotation: np.ndarray
+    canvas_origin: tuple[int, int]
+    canvas_size: tuple[int, int]  # (w, h)
+    map1: np.ndarray
+    map2: np.ndarray
+    gain: np.ndarray  # (h, w) float32 lighting on the canvas
+
+    @classmethod
+    def build(cls, cfg: CameraConfig, layout: MarkerLayout) -> CameraModel:
+        """The model of ``cfg`` looking at ``layout``'s arena (focal fitted when not given)."""
+        rotation, tvec = _extrinsics(cfg, layout)
+        rvec, _ = cv2.Rodrigues(rotation)
+        dist = np.array([cfg.k1, cfg.k2, 0.0, 0.0, 0.0])
+        focal = cfg.focal_px or _fit_focal(cfg, layout, rvec, tvec, dist)
+        k = intrinsic_matrix(cfg.width_px, cfg.height_px, focal)
+        origin, size, map1, map2 = _distortion_maps(
+            cfg.width_px, cfg.height_px, focal, cfg.k1, cfg.k2
+        )
+        gain = _lighting(cfg, k, origin, size)
+        return cls(
+            k, dist, rvec.reshape(3), tvec.reshape(3), rotation, origin, size, map1, map2, gain
+        )
+
+    def plane_to_canvas(self, z_mm: float) -> np.ndarray:
+        """Homography from (x_mm, y_mm) on the plane at height z_mm to undistorted canvas pixels."""
+        r, t = self.rotation, self.tvec.reshape(3)
+        plane = np.column_stack([r[:, 0], r[:, 1], r[:, 2] * z_mm + t])
+        ox, oy = self.canvas_origin
+        return translate(-ox, -oy) @ self.camera_matrix @ plane
+
+    def to_canvas(self, points_mm: np.ndarray, z_mm: float) -> np.ndarray:
+        """Points (n, 2) on the plane at height z_mm to canvas pixels (n, 2)."""
+        pts = np.asarray(points_mm, dtype=np.float64).reshape(-1, 1, 2)
+        return cv2.perspectiveTransform(pts, self.plane_to_canvas(z_mm)).reshape(-1, 2)
+
+    def canvas_roi(self, canvas_pts: np.ndarray) -> Roi | None:
+        """The canvas box around the points (a pixel to spare), or None when off the canvas."""
+        w, h = self.canvas_size
+        x0 = max(0, math.floor(canvas_pts[:, 0].min() - 1))
+        y0 = max(0, math.floor(canvas_pts[:, 1].min() - 1))
+        x1 = min(w, math.ceil(canvas_pts[:, 0].max() + 2))
+        y1 = min(h, math.ceil(canvas_pts[:, 1].max() + 2))
+        return (x0, y0, x1, y1) if x1 > x0 and y1 > y0 else None
+
+    def lens(self, canvas: np.ndarray) -> np.ndarray:
+        """The whole canvas seen through the lens: the camera's image."""
+        return cv2.remap(
+            canvas, self.map1, self.map2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
+        )
+
+
+def intrinsic_matrix(width_px: int, height_px: int, focal_px: float) -> np.ndarray:
+    """Square pixels, principal point at the image centre."""
+    cx, cy = (width_px - 1) / 2.0, (height_px - 1) / 2.0
+    return np.array([[focal_px, 0.0, cx], [0.0, focal_px, cy], [0.0, 0.0, 1.0]])
+
+
+def translate(dx: float, dy: float) -> np.ndarray:
+    """The 3x3 homography that shifts by (dx, dy)."""
+    return np.array([[1.0, 0.0, dx], [0.0, 1.0, dy], [0.0, 0.0, 1.0]])
+
+
+def _extrinsics(cfg: CameraConfig, layout: MarkerLayout) -> tuple[np.ndarray, np.ndarray]:
+    """Floor-to-camera rotation and translation: optical axis through the aim point."""
+    down = np.diag([1.0, -1.0, -1.0])  # camera x = floor x, camera y = -floor y, looking down
+    axis = math.radians(cfg.tilt_axis_deg)
+    tilt, _ = cv2.Rodrigues(
+        np.array([math.cos(axis), math.sin(axis), 0.0]) * math.radians(cfg.tilt_deg)
+    )
+    yaw, _ = cv2.Rodrigues(np.array([0.0, 0.0, math.radians(cfg.yaw_deg)]))
+    cam_to_floor = yaw @ tilt @ down
+    optical = cam_to_floor[:, 2]
+    ax, ay = (
+        cfg.aim_mm if cfg.aim_mm is not None else (layout.arena_w_mm / 2, layout.arena_h_mm / 2)
+    )
+    centre = np.array([ax, ay, 0.0]) - optical * (cfg.height_mm / -optical[2])
+    rotation = cam_to_floor.T
+    return rotation, -rotation @ centre
+
+
+def _fit_focal(
+    cfg: CameraConfig, layout: MarkerLayout, rvec: np.ndarray, tvec: np.ndarray, dist: np.ndarray
+) -> float:
+    """Largest focal that keeps the arena and the corner marker cards inside the margin."""
+    reach = card_side_mm(layout, layout.corner_side_mm) / 2
+    x0, y0 = -reach, -reach
+    x1, y1 = layout.arena_w_mm + reach, layout.arena_h_mm + reach
+    t = np.linspace(0.0, 1.0, 101)
+    edge = np.vstack(
+        [
+            np.column_stack([x0 + (x1 - x0) * t, np.full_like(t, y0)]),
+            np.column_stack([x0 + (x1 - x0) * t, np.full_like(t, y1)]),
+            np.column_stack([np.full_like(t, x0), y0 + (y1 - y0) * t]),
+            np.column_stack([np.full_like(t, x1), y0 + (y1 - y0) * t]),
+        ]
+    )
+    obj = np.column_stack([edge, np.zeros(len(edge))])
+    norm, _ = cv2.projectPoints(obj, rvec, tvec, np.eye(3), dist)
+    norm = norm.reshape(-1, 2)
+    half_w = (cfg.width_px - 1) / 2 * (1 - 2 * cfg.fit_margin)
+    half_h = (cfg.height_px - 1) / 2 * (1 - 2 * cfg.fit_margin)
+    return float(min(half_w / np.abs(norm[:, 0]).max(), half_h / np.abs(norm[:, 1]).max()))
+
+
+@functools.lru_cache(maxsize=4)
+def _distortion_maps(
+    width_px: int, height_px: int, focal_px: float, k1: float, k2: float
+) -> tuple[tuple[int, int], tuple[int, int], np.ndarray, np.ndarray]:
+    """The lens as a remap: for every output (distorted) pixel, the undistorted canvas pixel it
+    sees; with the canvas origin and size that cover them all. Cached: it takes a while."""
+    k = intrinsic_matrix(width_px, height_px, focal_px)
+    xs, ys = np.meshgrid(
+        np.arange(width_px, dtype=np.float64), np.arange(height_px, dtype=np.float64)
+    )
+    pix = np.stack([xs.ravel(), ys.ravel()], axis=1).reshape(-1, 1, 2)
+    criteria = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 50, 1e-9)
+    und = cv2.undistortPoints(pix, k, np.array([k1, k2, 0.0, 0.0, 0.0]), P=k, criteria=criteria)
+    mapx, mapy = (
+        und[:, 0, 0].reshape(height_px, width_px),
+        und[:, 0, 1].reshape(height_px, width_px),
+    )
+    ox, oy = math.floor(mapx.min()) - 2, math.floor(mapy.min()) - 2
+    size = (math.ceil(mapx.max()) - ox + 3, math.ceil(mapy.max()) - oy + 3)
+    if size[0] * size[1] > 16 * width_px * height_px:
+        raise ValueError("camera distortion too strong: the undistorted view is unbounded")
+    map1, map2 = cv2.convertMaps(
+        (mapx - ox).astype(np.float32), (mapy - oy).astype(np.float32), cv2.CV_16SC2
+    )
+    return (ox, oy), size, map1, map2
+
+
+def _lighting(
+    cfg: CameraConfig, k: np.ndarray, origin: tuple[int, int], size: tuple[int, int]
+) -> np.ndarray:
+    """Smooth uneven light on the canvas: lens vignetting plus a lamp-side gradient."""
+    w, h = size
+    if not cfg.uneven_light:
+        return np.ones((h, w), np.float32)
+    xs = (np.arange(w, dtype=np.float32) + origin[0] - k[0, 2]) / cfg.width_px
+    ys = (np.arange(h, dtype=np.float32) + origin[1] - k[1, 2]) / cfg.width_px
+    rng = np.random.default_rng([cfg.seed, 1])
+    angle = rng.uniform(0, 2 * math.pi)
+    r2 = xs[None, :] ** 2 + ys[:, None] ** 2
+    ramp = math.cos(angle) * xs[None, :] + math.sin(angle) * ys[:, None]
+    return ((1.0 - 0.55 * r2) * (1.0 + 0.18 * ramp)).astype(np.float32)
