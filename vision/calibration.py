@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import functools
 import re
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -210,11 +210,29 @@ class ViewVerdict:
 
 @dataclass(frozen=True)
 class CalibrationResult:
-    """Fitted intrinsics, the RMS reprojection error in pixels, and how many views were used."""
+    """Fitted intrinsics, the RMS and per-view reprojection errors (px), the views used, and
+    the fraction of the image's cells (:data:`COVERAGE_GRID`) where board corners were seen."""
 
     intrinsics: Intrinsics
     rms_px: float
     views: int
+    per_view_px: tuple[float, ...] = ()
+    coverage: float = 0.0
+
+
+COVERAGE_GRID = (6, 4)
+"""Cells across and down the image over which a calibration's coverage is counted."""
+
+
+def image_coverage(
+    image_points: Sequence[np.ndarray], size: tuple[int, int], grid: tuple[int, int] = COVERAGE_GRID
+) -> float:
+    """The fraction of the ``grid`` cells of a ``size`` image holding at least one point."""
+    cols, rows = grid
+    pts = np.concatenate([np.asarray(p, dtype=np.float64).reshape(-1, 2) for p in image_points])
+    cx = np.clip((pts[:, 0] * cols / size[0]).astype(int), 0, cols - 1)
+    cy = np.clip((pts[:, 1] * rows / size[1]).astype(int), 0, rows - 1)
+    return len(set(zip(cx.tolist(), cy.tolist(), strict=True))) / (cols * rows)
 
 
 @dataclass
@@ -225,6 +243,9 @@ class CharucoCalibrator:
     min_corners: int = 8
     min_motion_px: float = 15.0
     fix_k3: bool = True
+    min_coverage: float = 0.5
+    """Refuse to fit views covering less of the image than this (lens distortion would be
+    extrapolated where no corner was seen)."""
 
     def __post_init__(self) -> None:
         self._board = self.spec.board()
@@ -269,15 +290,22 @@ class CharucoCalibrator:
         return False
 
     def calibrate(self) -> CalibrationResult:
-        """Fit intrinsics to the kept views (at least 4)."""
+        """Fit intrinsics to the kept views (at least 4, covering ``min_coverage`` of the image)."""
         if self.views < 4 or self._size is None:
             raise CalibrationError(f"need at least 4 good board views, have {self.views}")
+        coverage = image_coverage(self._image_points, self._size)
+        if coverage < self.min_coverage:
+            raise CalibrationError(
+                f"the board was seen in {coverage:.0%} of the image (need "
+                f"{self.min_coverage:.0%}); show it near the corners and edges too"
+            )
         flags = cv2.CALIB_FIX_K3 if self.fix_k3 else 0
-        rms, k, d, _, _ = cv2.calibrateCamera(
+        rms, k, d, _, _, _, _, per_view = cv2.calibrateCameraExtended(
             self._object_points, self._image_points, self._size, None, None, flags=flags
         )
         intrinsics = Intrinsics(k, d.reshape(1, -1)[:, :5], *self._size)
-        return CalibrationResult(intrinsics, float(rms), self.views)
+        errors = tuple(float(e) for e in np.asarray(per_view).reshape(-1))
+        return CalibrationResult(intrinsics, float(rms), self.views, errors, coverage)
 
 
 # ---------------------------------------------------------------- floor mapping
