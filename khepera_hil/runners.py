@@ -1,0 +1,101 @@
+"""Where a sweep's trials run: local processes by default, or an existing Dask cluster.
+
+Work is a set of :class:`Job` s, each a picklable module-level function with its arguments;
+a job may hand back follow-up jobs made from its result (train a map, then drive every
+condition with it). Both backends are a ``concurrent.futures.Executor`` (Dask's through
+``Client.get_executor``), so the same scheduling loop drives either, and since every job is
+seeded by its arguments alone the results do not depend on where or in which order they ran.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import multiprocessing
+from collections.abc import Callable, Hashable, Iterator
+from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor, wait
+from dataclasses import dataclass, field
+from typing import Any
+
+TrialProgress = Callable[[int, int], None]
+"""Called with (trials done, trials in all) as jobs finish."""
+
+
+class DaskUnavailable(RuntimeError):
+    """``--dask`` was given but dask.distributed is not installed (the ``dask`` extra)."""
+
+
+@dataclass(frozen=True)
+class Job:
+    """One unit of work: ``fn(*args)`` somewhere; ``trials`` it counts for on the progress."""
+
+    key: Hashable
+    fn: Callable[..., Any]
+    args: tuple[Any, ...] = ()
+    trials: int = 0
+    then: Callable[[Any], list[Job]] | None = field(default=None, compare=False)
+    """Follow-up jobs made (on the caller's side) from this job's result."""
+
+
+def run_jobs(
+    executor: Executor,
+    jobs: list[Job],
+    total_trials: int,
+    progress: TrialProgress | None = None,
+) -> dict[Hashable, Any]:
+    """Run ``jobs`` and their follow-ups on ``executor``: {job key: result}.
+
+    The first failing job's exception is raised once the others already running are done.
+    """
+    results: dict[Hashable, Any] = {}
+    pending: dict[Future, Job] = {}
+    done_trials = 0
+
+    def submit(batch: list[Job]) -> None:
+        for job in batch:
+            pending[executor.submit(job.fn, *job.args)] = job
+
+    submit(jobs)
+    if progress:
+        progress(0, total_trials)
+    while pending:
+        finished, _ = wait(list(pending), return_when=FIRST_COMPLETED)
+        for future in finished:
+            job = pending.pop(future)
+            results[job.key] = future.result()
+            done_trials += job.trials
+            if job.then is not None:
+                submit(job.then(results[job.key]))
+            if progress:
+                progress(done_trials, total_trials)
+    return results
+
+
+@contextlib.contextmanager
+def local_executor(workers: int) -> Iterator[Executor]:
+    """Spawned worker processes, each with one OpenCV thread (the cores are shared already)."""
+    spawn = multiprocessing.get_context("spawn")  # no fork under OpenCV's threads
+    with ProcessPoolExecutor(
+        max_workers=workers, mp_context=spawn, initializer=one_opencv_thread
+    ) as pool:
+        yield pool
+
+
+@contextlib.contextmanager
+def dask_executor(address: Any) -> Iterator[Executor]:
+    """The workers of the Dask scheduler at ``address`` (or a ``LocalCluster`` object)."""
+    try:
+        from distributed import Client
+    except ImportError:
+        raise DaskUnavailable(
+            "--dask needs dask.distributed: pip install 'khepera-hil[dask]'"
+        ) from None
+    with Client(address) as client:
+        client.run(one_opencv_thread)
+        yield client.get_executor()
+
+
+def one_opencv_thread() -> None:
+    """Worker processes already share the cores; OpenCV's own threads only contend."""
+    import cv2
+
+    cv2.setNumThreads(1)
