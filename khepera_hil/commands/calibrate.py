@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from typing import Any
 
-from khepera_hil.argtypes import positive_float, positive_int
+from khepera_hil.argtypes import fraction, nonnegative_int, pixel_size, positive_float, positive_int
 from khepera_hil.commands.markers import sheet_path
+
+COVERAGE_HELP = "the fraction of a 6x4 grid of image cells holding a board corner"
 
 
 def register(subparsers: Any) -> None:
@@ -28,15 +31,39 @@ def register(subparsers: Any) -> None:
             "Read frames from the camera, keep those that show the ChArUco board (at least 8 "
             "corners) from a new enough position, and once N views are kept (or the source "
             "ends, or Ctrl-C) fit the camera matrix and lens distortion and save them. Each "
-            "frame's verdict is printed on stderr. Give the board options of your print."
+            "frame's verdict is printed on stderr, then each view's reprojection error and the "
+            "share of the image the board covered; a calibration covering less than "
+            "--min-coverage is refused (nothing is written). Give the board options of your "
+            "print. --emulator rehearses it all on board views rendered by the synthetic camera."
         ),
     )
-    intr.add_argument(
+    source = intr.add_mutually_exclusive_group(required=True)
+    source.add_argument(
         "--camera",
         metavar="SRC",
-        required=True,
         help="device index (0), video file, stream URL, folder or glob of images",
     )
+    source.add_argument(
+        "--emulator",
+        action="store_true",
+        help="board views rendered by the synthetic overhead camera (see --camera-size)",
+    )
+    intr.add_argument(
+        "--camera-size",
+        type=pixel_size,
+        default=(1280, 720),
+        metavar="WxH",
+        help="with --emulator: the synthetic camera's resolution (1280x720)",
+    )
+    intr.add_argument("--seed", type=nonnegative_int, default=0, help="with --emulator: poses")
+    intr.add_argument(
+        "--min-coverage",
+        type=fraction,
+        default=0.5,
+        metavar="F",
+        help=f"refuse a calibration whose views cover less of the image ({COVERAGE_HELP}; 0.5)",
+    )
+    intr.add_argument("--json", action="store_true", help="print the result as JSON")
     intr.add_argument(
         "--out", metavar="FILE", required=True, help="intrinsics file (.yaml, .yml, .json, .xml)"
     )
@@ -117,34 +144,22 @@ def run_board(args: argparse.Namespace) -> int:
 
 
 def run_intrinsics(args: argparse.Namespace) -> int:
-    from khepera_hil.robot import FrameDropped
     from vision.calibration import CharucoCalibrator
-    from vision.sources import EndOfStream, open_source
 
     _check_out(args.out)
-    calibrator = CharucoCalibrator(_spec(args))
-    reads = 0
-    with open_source(args.camera) as source:
-        try:
-            while calibrator.views < args.frames and (
-                args.max_reads is None or reads < args.max_reads
-            ):
-                try:
-                    frame = source.read()
-                except FrameDropped as e:
-                    print(f"calibrate: {e}", file=sys.stderr)
-                    continue
-                except EndOfStream:
-                    break
-                reads += 1
-                verdict = calibrator.add(frame.image)
-                print(
-                    f"calibrate: frame {frame.index}: view {calibrator.views}/{args.frames} "
-                    f"({verdict.corners} corners, {verdict.reason})",
-                    file=sys.stderr,
-                )
-        except KeyboardInterrupt:
-            print(f"calibrate: stopped; fitting {calibrator.views} views", file=sys.stderr)
+    calibrator = CharucoCalibrator(_spec(args), min_coverage=args.min_coverage)
+    try:
+        for index, image in _frames(args, calibrator.spec):
+            verdict = calibrator.add(image)
+            print(
+                f"calibrate: frame {index}: view {calibrator.views}/{args.frames} "
+                f"({verdict.corners} corners, {verdict.reason})",
+                file=sys.stderr,
+            )
+            if calibrator.views >= args.frames:
+                break
+    except KeyboardInterrupt:
+        print(f"calibrate: stopped; fitting {calibrator.views} views", file=sys.stderr)
     result = calibrator.calibrate()
     intr = result.intrinsics
     spec = calibrator.spec
@@ -156,14 +171,72 @@ def run_intrinsics(args: argparse.Namespace) -> int:
         square_size=spec.square_mm,
         marker_size=spec.marker_mm,
         avg_reprojection_error=result.rms_px,
+        coverage=result.coverage,
     )
+    _report(args, result)
+    return 0
+
+
+def _frames(args: argparse.Namespace, spec):
+    """(index, BGR image) of each frame to try: the camera's, or rendered board views."""
+    if args.emulator:
+        yield from enumerate(_rendered_views(args, spec))
+        return
+    from khepera_hil.robot import FrameDropped
+    from vision.sources import EndOfStream, open_source
+
+    with open_source(args.camera) as source:
+        reads = 0
+        while args.max_reads is None or reads < args.max_reads:
+            try:
+                frame = source.read()
+            except FrameDropped as e:
+                print(f"calibrate: {e}", file=sys.stderr)
+                continue
+            except EndOfStream:
+                return
+            reads += 1
+            yield frame.index, frame.image
+
+
+def _rendered_views(args: argparse.Namespace, spec):
+    from sim.board_views import render_board_views
+    from sim.camera import CameraConfig, SyntheticCamera
+
+    w, h = args.camera_size
+    camera = SyntheticCamera(config=CameraConfig(width_px=w, height_px=h, seed=args.seed))
+    n = args.frames if args.max_reads is None else min(args.frames, args.max_reads)
+    return render_board_views(camera, spec.board(), n, seed=args.seed)
+
+
+def _report(args: argparse.Namespace, result) -> None:
+    intr = result.intrinsics
     k, d = intr.camera_matrix, intr.dist_coeffs.reshape(-1)
+    for i, err in enumerate(result.per_view_px):
+        print(f"calibrate: view {i}: reprojection {err:.3f} px", file=sys.stderr)
+    if args.json:
+        print(
+            json.dumps(
+                {
+                    "out": str(args.out),
+                    "views": result.views,
+                    "rms_px": round(result.rms_px, 4),
+                    "per_view_px": [round(e, 4) for e in result.per_view_px],
+                    "coverage": round(result.coverage, 3),
+                    "camera_matrix": k.tolist(),
+                    "dist_coeffs": d.tolist(),
+                    "image_size": [intr.image_width, intr.image_height],
+                }
+            )
+        )
+        return
+    worst = max(result.per_view_px, default=0.0)
     print(
-        f"wrote {args.out}: {result.views} views, RMS reprojection {result.rms_px:.3f} px; "
+        f"wrote {args.out}: {result.views} views covering {result.coverage:.0%} of the image, "
+        f"RMS reprojection {result.rms_px:.3f} px (worst view {worst:.3f}); "
         f"fx={k[0, 0]:.1f} fy={k[1, 1]:.1f} cx={k[0, 2]:.1f} cy={k[1, 2]:.1f} "
         f"k1={d[0]:.4f} k2={d[1]:.4f} ({intr.image_width}x{intr.image_height})"
     )
-    return 0
 
 
 def _check_out(path: str) -> None:
