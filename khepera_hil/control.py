@@ -348,6 +348,11 @@ class _GotoLoop:
                 r.reason, r.detail = "no_target", "the camera does not see the target"
                 return
             phi, rho = self.believed.bearing_to(goal)
+            if rho < c.arrival_mm and fix is None and self._confirms_arrival():
+                fix = self._fix()  # adaptive: stop only on a pose the camera has seen
+                if self.believed is None or r.reason == "lost":
+                    return
+                phi, rho = self.believed.bearing_to(goal)
             if rho < c.arrival_mm:
                 r.reason = "arrived"
                 return
@@ -377,6 +382,10 @@ class _GotoLoop:
         if self.adapter is not None and self.adapter.learned != self.mapped:
             record_map(self.recorder, self.steering)
             self.mapped = self.adapter.learned
+
+    def _confirms_arrival(self) -> bool:
+        """Whether a dead-reckoned arrival is checked with a fix first (adaptive runs do)."""
+        return self.adapter is not None and self.since_fix > 0
 
     def _fix_due(self, step: int) -> bool:
         if step == 0 or (self.adapter is not None and self.adapter.active):

@@ -130,6 +130,18 @@ def test_halved_wheel_sporadic_fixes_go_wrong_and_adaptation_repairs_the_map():
     assert plain.steps > adapted.steps or not plain.arrived
 
 
+@pytest.mark.parametrize("wheel_factor", [(0.5, 1.0), (0.85, 1.0)])
+def test_adaptive_runs_stop_only_on_a_pose_the_camera_has_seen(wheel_factor):
+    # Dead-reckoned, a biased wheel ends some of these runs 11-75 mm off while the belief
+    # says "arrived"; the adaptive controller checks a dead-reckoned arrival with a fix first.
+    ekm = trained_map(seed=1)
+    for seed in range(8):
+        robot = KinematicRobot(pose=START, speed_noise=0.03, seed=seed, wheel_factor=wheel_factor)
+        result = goto(robot, EkmSteering(ekm), TARGET, GotoConfig(mode="every:5", adapt=True))
+        assert result.arrived
+        assert final_error(robot) < GotoConfig().arrival_mm + 1.0  # + the camera's noise
+
+
 def test_target_from_the_marker_when_none_is_given(ekm):
     robot = KinematicRobot(pose=START, target=TARGET, seed=2)
     result = goto(robot, EkmSteering(ekm), None, GotoConfig())
