@@ -61,7 +61,8 @@ def _peer(stack: ExitStack) -> tuple[str, str]:
     try:
         from khepera_hil.clock import SimClock
         from sim.emulator import Emulator
-        from sim.world import World, load_world
+        from sim.world import World
+        from sim.world_config import load_world
     except ImportError:
         peer = _ScriptedPty()
         stack.callback(peer.close)

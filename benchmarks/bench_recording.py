@@ -21,7 +21,8 @@ from khepera_hil.recording import Recorder
 from khepera_hil.robot import Point, WheelSpeeds
 from sim.camera import SyntheticCamera
 from sim.emulator import Emulator
-from sim.world import World, load_world
+from sim.world import World
+from sim.world_config import load_world
 from vision.tracker import Tracker
 
 STEPS = 200

@@ -22,7 +22,8 @@ import numpy as np
 from khepera_hil.clock import SimClock
 from khepera_hil.robot import Point, Pose
 from sim.camera import CameraConfig, SyntheticCamera
-from sim.world import World, load_world
+from sim.world import World
+from sim.world_config import load_world
 
 FRAMES = 60
 REPEATS = 5

@@ -20,7 +20,8 @@ from khepera_hil.clock import SimClock
 from khepera_hil.robot import Pose
 from sim.emulator import Emulator
 from sim.pty import BITS_PER_CHAR
-from sim.world import World, load_world
+from sim.world import World
+from sim.world_config import load_world
 
 COMMAND = b"N\n"
 WIRE_RANGE = (1.0, 1.15)

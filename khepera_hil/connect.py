@@ -20,7 +20,7 @@ from khepera_hil.rig import Rig
 
 if TYPE_CHECKING:
     from sim.camera import CameraConfig
-    from sim.world import WorldConfig
+    from sim.world_config import WorldConfig
     from vision.markers import MarkerLayout
 
 DEFAULT_WORLD = "default"
@@ -96,7 +96,8 @@ def emulated_rig(
     from drivers.khepera import Khepera
     from sim.camera import CameraConfig, SyntheticCamera
     from sim.emulator import Emulator
-    from sim.world import World, load_world
+    from sim.world import World
+    from sim.world_config import load_world
     from vision.calibration import Intrinsics
     from vision.markers import MarkerLayout
     from vision.tracker import Tracker
@@ -137,7 +138,7 @@ def emulated_rig(
 
 def _emulated_from_args(args: argparse.Namespace, recorder: Recorder) -> Rig:
     from sim.camera import CameraConfig
-    from sim.world import load_world
+    from sim.world_config import load_world
 
     world = load_world(None if args.emulator == DEFAULT_WORLD else args.emulator)
     w, h = args.camera_size

@@ -136,7 +136,7 @@ def _every_tenth(progress: Progress | None, label: str) -> Callable[[int, int], 
 
 def fig6_world(seed: int = 0, speed_noise: float = SPEED_NOISE, halved: bool = False):
     """The default arena without obstacles and lamps (the paper's empty table), noisy wheels."""
-    from sim.world import load_world
+    from sim.world_config import load_world
 
     world = load_world().with_changes(obstacles=(), lamps=(), target=None, seed=seed)
     world = world.with_robot(speed_noise=speed_noise)
@@ -524,7 +524,7 @@ def run_fig4(
 
 def fig7_world(seed: int = 0, speed_noise: float = SPEED_NOISE, moving: bool = False):
     """The default world (lamp in a corner, four obstacles); optionally the lamp moves."""
-    from sim.world import Lamp, load_world
+    from sim.world_config import Lamp, load_world
 
     world = load_world().with_changes(seed=seed, target=None).with_robot(speed_noise=speed_noise)
     if moving:

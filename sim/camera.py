@@ -42,7 +42,8 @@ from sim.camera_textures import (
     floor_texture,
     glow,
 )
-from sim.world import RobotParams, World, arc_step
+from sim.world import World, arc_step
+from sim.world_config import RobotParams
 from sim.world_geometry import disc_outline
 from vision.markers import MarkerLayout
 

@@ -109,6 +109,7 @@ class Emulator:
 
 def _default_world() -> World:
     from khepera_hil.clock import WallClock
-    from sim.world import World, load_world
+    from sim.world import World
+    from sim.world_config import load_world
 
     return World(load_world(), WallClock())

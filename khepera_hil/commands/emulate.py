@@ -123,7 +123,7 @@ def run(args: argparse.Namespace) -> int:
 def _checked(args: argparse.Namespace):
     """The fault config and world config the arguments ask for; a usage error when bad."""
     from sim.faults import FaultConfig, FaultSpecError
-    from sim.world import load_world
+    from sim.world_config import load_world
 
     parser: argparse.ArgumentParser = args.parser
     if args.time_scale <= 0:

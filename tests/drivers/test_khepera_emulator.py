@@ -11,7 +11,8 @@ from khepera_hil.clock import SimClock
 from khepera_hil.robot import WheelSpeeds
 from sim.emulator import Emulator
 from sim.faults import FaultConfig
-from sim.world import World, load_world
+from sim.world import World
+from sim.world_config import load_world
 
 QUICK = {"timeout_margin_s": 0.05, "quiet_s": 0.02}
 CLEAN = {"timeout_margin_s": 1.0, "quiet_s": 0.02}

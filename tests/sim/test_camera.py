@@ -16,7 +16,9 @@ from sim.camera import (
     CameraConfig,
     SyntheticCamera,
 )
-from sim.world import Box, Lamp, World, WorldConfig
+from sim.world import World
+from sim.world_config import Lamp, WorldConfig
+from sim.world_geometry import Box
 from vision.markers import MarkerLayout, aruco_dictionary, card_side_mm
 
 LAYOUT = MarkerLayout()

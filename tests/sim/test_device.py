@@ -9,7 +9,8 @@ from hypothesis import strategies as st
 from drivers.protocol import BANNER_LINES, COMMANDS, MAX_LINE, decode_reply, encode_command
 from khepera_hil.clock import SimClock
 from sim.device import BUS_SIZE, PROFILE_RESET, KheperaDevice
-from sim.world import World, load_world
+from sim.world import World
+from sim.world_config import load_world
 
 NOT_FOUND = b"z,Command not found\r\n"
 PROTOCOL_ERROR = b"z,Protocol error\r\n"

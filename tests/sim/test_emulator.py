@@ -17,7 +17,8 @@ from drivers.protocol import decode_reply
 from khepera_hil.clock import SimClock
 from sim.emulator import Emulator
 from sim.faults import FaultConfig
-from sim.world import World, load_world
+from sim.world import World
+from sim.world_config import load_world
 
 
 def open_port(url: str, timeout: float = 1.0) -> serial.SerialBase:

@@ -15,7 +15,8 @@ from sim.device import KheperaDevice
 from sim.emulator import Emulator
 from sim.faults import FAULT_KINDS, MAX_HELD, Chunk, FaultConfig, FaultInjector, FaultSpecError
 from sim.link import DeviceLink
-from sim.world import World, load_world
+from sim.world import World
+from sim.world_config import load_world
 
 REPLY = b"n,1,2,3,4,5,6,7,8\r\n"
 

@@ -16,7 +16,8 @@ from khepera_hil.clock import SimClock
 from khepera_hil.robot import CameraError, Frame, FrameDropped, FrameSource, Point, Pose
 from sim.camera import CameraConfig, SyntheticCamera
 from sim.mjpeg import BOUNDARY, MjpegServer
-from sim.world import World, WorldConfig
+from sim.world import World
+from sim.world_config import WorldConfig
 from vision.markers import MarkerLayout, aruco_dictionary
 
 

@@ -13,7 +13,8 @@ from khepera_hil.clock import SimClock
 from sim.device import KheperaDevice
 from sim.link import DeviceLink
 from sim.pty import PtyTransport, char_time_s
-from sim.world import World, load_world
+from sim.world import World
+from sim.world_config import load_world
 
 COMMAND_LINES = {
     "A": b"A,3800,800,100", "B": b"B", "C": b"C,100,-100", "D": b"D,5,-5", "E": b"E",

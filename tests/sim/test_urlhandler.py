@@ -12,7 +12,8 @@ from sim import urlhandler
 from sim.device import KheperaDevice
 from sim.faults import FaultConfig
 from sim.link import DeviceLink
-from sim.world import World, load_world
+from sim.world import World
+from sim.world_config import load_world
 
 
 @pytest.fixture

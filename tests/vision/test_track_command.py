@@ -23,7 +23,7 @@ from tracker_scenes import LAYOUT, camera, intrinsics_of
 from khepera_hil.commands import calibrate, track
 from khepera_hil.robot import Point, Pose, wrap_angle
 from sim.camera import CameraConfig, SyntheticCamera
-from sim.world import load_world
+from sim.world_config import load_world
 from vision.calibration import BoardSpec, CalibrationError
 from vision.markers import aruco_dictionary
 

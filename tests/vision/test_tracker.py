@@ -20,7 +20,8 @@ from tracker_scenes import (
 from khepera_hil.clock import SimClock
 from khepera_hil.robot import Frame, FrameDropped, FrameSource, Point, Pose, TrackingStatus
 from sim.camera import SyntheticCamera
-from sim.world import World, load_world
+from sim.world import World
+from sim.world_config import load_world
 from vision.tracker import PoseFilter, Tracker
 
 

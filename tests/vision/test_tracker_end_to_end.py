@@ -10,7 +10,8 @@ from khepera_hil.clock import SimClock
 from khepera_hil.robot import Point, Pose, wrap_angle
 from sim.camera import SyntheticCamera
 from sim.mjpeg import MjpegServer
-from sim.world import World, load_world
+from sim.world import World
+from sim.world_config import load_world
 from vision.sources import VideoCaptureSource, open_source
 from vision.tracker import Tracker
 
