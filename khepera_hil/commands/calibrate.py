@@ -83,8 +83,9 @@ def register(subparsers: Any) -> None:
         "board",
         help="write a ChArUco board image (.png or .pdf) to print",
         description=(
-            "Write the ChArUco board at true size for printing (at 100 %, then glued on "
-            "something flat). Measure a printed square and pass its real size to "
+            "Write the ChArUco board at true size on an A4 page with its label (squares, sizes, "
+            "dictionary) and a 100 mm scale bar, for printing at 100 %, then glued on something "
+            "flat. Measure a printed square and pass its real size to "
             "`calibrate intrinsics --square-mm`."
         ),
     )
@@ -122,23 +123,15 @@ def _spec(args: argparse.Namespace):
 
 
 def run_board(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
-    from PIL import Image
-
-    from vision.sheet import PDF_JPEG_QUALITY
+    from vision.sheet import write_board_page
 
     spec = _spec(args)
-    out = Path(args.out)
-    image = Image.fromarray(spec.image(px_per_mm=args.dpi / 25.4))
-    if out.suffix.lower() == ".pdf":
-        image.save(out, resolution=float(args.dpi), quality=PDF_JPEG_QUALITY)
-    else:
-        image.save(out, dpi=(args.dpi, args.dpi))
+    out = write_board_page(args.out, spec, dpi=args.dpi)
     w_mm, h_mm = spec.squares_x * spec.square_mm, spec.squares_y * spec.square_mm
     print(
         f"wrote {out}: {spec.label} ChArUco board ({spec.dictionary}), {w_mm:g} x {h_mm:g} mm "
-        f"at {args.dpi} dpi; print at 100 % and check a square measures {spec.square_mm:g} mm"
+        f"on A4 at {args.dpi} dpi; print at 100 % and check the scale bar measures 100 mm and "
+        f"a square {spec.square_mm:g} mm"
     )
     return 0
 

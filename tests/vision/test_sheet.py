@@ -176,3 +176,53 @@ def test_markers_command_reports_a_bad_layout_file(tmp_path):
     with pytest.raises(ValueError, match="unknown keys"):
         main(["markers", "--out", str(tmp_path / "s.png"), "--layout", str(bad)])
     assert not (tmp_path / "s.png").exists()
+
+
+def _cut_line_boxes(page: Image.Image) -> list[tuple[int, int, int, int]]:
+    """The light-grey cut rectangles on a page, as (x0, y0, x1, y1) pixel boxes."""
+    grey = (np.asarray(page) == 190).astype(np.uint8)
+    contours, _ = cv2.findContours(grey, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    boxes = [cv2.boundingRect(c) for c in contours]
+    return [(x, y, x + w, y + h) for x, y, w, h in boxes if w > 20 and h > 20]
+
+
+def test_the_forward_arrow_is_inside_the_robot_cards_cut_line(pages):
+    layout = MarkerLayout()
+    for page in pages:
+        found = detect(page)
+        if layout.robot_id not in found:
+            continue
+        c = found[layout.robot_id]
+        centre = c.mean(axis=0)
+        (box,) = [
+            b for b in _cut_line_boxes(page) if b[0] < centre[0] < b[2] and b[1] < centre[1] < b[3]
+        ]
+        x0, y0, x1, y1 = box
+        # the card's centre is the marker's, so centring the card centres the marker
+        assert abs((x0 + x1) / 2 - centre[0]) < 2 and abs((y0 + y1) / 2 - centre[1]) < 2
+        # the arrow: dark pixels between the cut line's top and the marker's quiet zone
+        strip = np.asarray(page)[y0 + 2 : round(c[:, 1].min()) - 2, x0 + 2 : x1 - 2]
+        assert (strip < 128).sum() > 20
+        above = np.asarray(page)[y0 - round(3 * PX_PER_MM) : y0 - 1, x0:x1]  # the gap above
+        assert (above < 128).sum() == 0  # nothing of the card outside its cut line
+        return
+    pytest.fail("no page shows the robot marker")
+
+
+def test_board_page_is_a4_with_the_board_at_true_size_and_a_scale_bar():
+    from vision.calibration import BoardSpec
+    from vision.sheet import render_board_page
+
+    spec = BoardSpec()
+    page = render_board_page(spec, DPI)
+    assert page.size == (round(297 * PX_PER_MM), round(210 * PX_PER_MM))
+    assert longest_black_run_px(page) / PX_PER_MM == pytest.approx(100.0, abs=0.2)
+    corners, ids, _, _ = cv2.aruco.CharucoDetector(spec.board()).detectBoard(np.asarray(page))
+    assert len(ids) == 24
+    pts = corners.reshape(-1, 2)[np.argsort(ids.ravel())]
+    # inner corners 0 and 1 are one square apart
+    assert np.linalg.norm(pts[1] - pts[0]) / PX_PER_MM == pytest.approx(30.0, abs=0.3)
+    label_band = np.asarray(page)[: round(17 * PX_PER_MM)]
+    assert (label_band < 128).sum() > 100  # the label line is printed above the board
+    with pytest.raises(ValueError, match="does not fit on A4"):
+        render_board_page(BoardSpec(square_mm=60.0, marker_mm=40.0), DPI)

@@ -144,7 +144,7 @@ def test_calibrate_board_writes_a_true_size_print(tmp_path, capsys):
     with Image.open(out) as im:
         dpi = im.info["dpi"]
         assert round(dpi[0]) == 200
-        assert im.size[0] == pytest.approx((210 + 20) / 25.4 * 200, abs=2)
+        assert im.size == (round(297 / 25.4 * 200), round(210 / 25.4 * 200))  # A4 landscape
     assert "210 x 150 mm" in capsys.readouterr().out
     pdf = tmp_path / "board.pdf"
     assert run("calibrate", "board", "--out", str(pdf), "--dpi", "200") == 0
