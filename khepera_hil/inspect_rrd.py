@@ -2,9 +2,11 @@
 
 Uses rerun's own reader (``rerun.chunk.RrdReader``) and the entity layout of
 :mod:`khepera_hil.recording`: what ran, for how long, where the robot went, what crossed the
-serial line, what the camera saw. A file that is not a khepera-hil recording, or is cut short in
-the middle of a record, raises a :class:`RecordingReadError` naming the file; a recording whose
-writer was killed between records (no footer) reads normally and is flagged incomplete.
+serial line, what the camera saw. Whether a file is whole is decided by its framing
+(:mod:`khepera_hil.rrd_file`), not by what rerun warns: a file that is not a khepera-hil
+recording, or is cut short inside a record, raises a :class:`RecordingReadError` naming the
+file (``partial=True`` reads a cut one up to its last whole record); a recording whose writer
+was killed between records (no footer) reads normally and is flagged incomplete.
 """
 
 from __future__ import annotations
@@ -12,7 +14,6 @@ from __future__ import annotations
 import csv
 import json
 import math
-import re
 import shutil
 import tempfile
 import warnings
@@ -23,14 +24,12 @@ from typing import Any
 
 import numpy as np
 
+from khepera_hil import rrd_file
 from khepera_hil.recording import APPLICATION_ID, POSE_KINDS, RecordingError
 
 TIMELINES = ("step", "sim_time", "wall_time")
 _SKIP_COLUMNS = ("rerun.controls.RowId", "log_time", "log_tick")
 _BLOB_COLUMNS = ("EncodedImage:blob", "Image:buffer", "Blob")
-_FILE_HEADER_BYTES = 12
-_MESSAGE_HEADER_BYTES = 16
-_PAYLOAD_RE = re.compile(r"Message payload \(start (\d+), length (\d+)\)")
 
 
 class RecordingReadError(RecordingError):
@@ -144,72 +143,35 @@ def read_recording(path: str | Path, *, partial: bool = False) -> RecordingData:
         raise RecordingReadError(f"{path}: a folder, not a recording file")
     if not path.is_file():
         raise RecordingReadError(f"{path}: no such recording file")
+    layout = rrd_file.scan(path)
+    _check_framing(path, layout, partial)
+    if not layout.cut:
+        return _read(path, path, layout)
     with tempfile.TemporaryDirectory(prefix="khepera-rrd-") as tmp:
-        readable, truncated = _readable_copy(path, Path(tmp), partial)
-        return _read(path, readable, truncated)
+        copy = Path(tmp) / path.name
+        _copy_prefix(path, copy, layout.whole_end)
+        return _read(path, copy, layout)
 
 
-def _open(path: Path, shown: Path) -> tuple[Any, list[Any], bool]:
-    """An RrdReader on ``path``, its recordings, whether it has its footer (writer closed it)."""
-    from rerun.chunk import RrdReader
-
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        try:
-            reader = RrdReader(path)
-            recordings = reader.recordings()
-        except (RuntimeError, ValueError, OSError) as e:
-            raise _classify(shown, e) from e
-    complete = not any("footer" in str(w.message) for w in caught)
-    return reader, recordings, complete
-
-
-def _classify(path: Path, e: Exception) -> RecordingReadError:
-    msg = str(e)
-    if "Not an RRD file" in msg:
-        return ForeignFileError(f"{path}: not a rerun recording ({_after_colon(msg)})")
-    if "too small" in msg:
-        return TruncatedRecordingError(f"{path}: too short to be a rerun recording")
-    if _PAYLOAD_RE.search(msg) or "exceeds file size" in msg:
-        return TruncatedRecordingError(
-            f"{path}: truncated recording, it ends inside a record ({_after_colon(msg)}); "
+def _check_framing(path: Path, layout: rrd_file.RrdLayout, partial: bool) -> None:
+    """Refuse what is not a rerun stream, and a cut one unless ``partial``."""
+    if layout.size == 0:
+        raise RecordingReadError(f"{path}: an empty file, not a recording")
+    if not layout.stream:
+        raise ForeignFileError(f"{path}: not a rerun recording (no rerun stream header)")
+    if layout.cut and layout.whole_end <= rrd_file.STREAM_HEADER_BYTES:
+        raise TruncatedRecordingError(f"{path}: truncated before its first record")
+    if layout.cut and not partial:
+        raise TruncatedRecordingError(
+            f"{path}: truncated recording, it ends inside a record "
+            f"(whole records end at byte {layout.whole_end} of {layout.size}); "
             "read what is there with --partial"
         )
-    return RecordingReadError(f"{path}: cannot read recording: {msg}")
 
 
-def _after_colon(msg: str) -> str:
-    return msg.rsplit(": ", 1)[-1]
-
-
-def _readable_copy(path: Path, tmp: Path, partial: bool) -> tuple[Path, bool]:
-    """``path`` itself, or with ``partial`` a copy cut back to the last whole record."""
-    try:
-        _open(path, path)
-        return path, False
-    except TruncatedRecordingError as e:
-        if not partial:
-            raise
-        cut = _last_boundary(e)
-        if cut is None or cut <= _FILE_HEADER_BYTES:
-            raise TruncatedRecordingError(f"{path}: truncated before its first record") from e
-    copy = tmp / path.name
-    for _ in range(8):
-        with open(path, "rb") as src, open(copy, "wb") as dst:
-            shutil.copyfileobj(_Limited(src, cut), dst)
-        try:
-            _open(copy, path)
-            return copy, True
-        except TruncatedRecordingError as e:
-            cut = _last_boundary(e)
-            if cut is None or cut <= _FILE_HEADER_BYTES:
-                break
-    raise TruncatedRecordingError(f"{path}: truncated and no readable prefix found")
-
-
-def _last_boundary(e: BaseException) -> int | None:
-    m = _PAYLOAD_RE.search(str(e.__cause__ or e))
-    return int(m.group(1)) - _MESSAGE_HEADER_BYTES if m else None
+def _copy_prefix(src: Path, dst: Path, n_bytes: int) -> None:
+    with open(src, "rb") as f, open(dst, "wb") as out:
+        shutil.copyfileobj(_Limited(f, n_bytes), out)
 
 
 class _Limited:
@@ -227,23 +189,23 @@ class _Limited:
         return data
 
 
-def _read(shown: Path, path: Path, truncated: bool) -> RecordingData:
-    reader, recordings, complete = _open(path, shown)
-    if not recordings:
-        raise ForeignFileError(f"{shown}: a rerun file without a recording in it")
-    entry = recordings[0]
-    if entry.application_id != APPLICATION_ID:
-        raise ForeignFileError(
-            f"{shown}: a rerun recording of {entry.application_id!r}, not of {APPLICATION_ID!r}"
-        )
+def _read(shown: Path, path: Path, layout: rrd_file.RrdLayout) -> RecordingData:
+    """Read ``path`` (``shown`` itself or its whole-record prefix) with rerun's reader."""
+    from rerun.chunk import RrdReader
+
     rows: dict[str, list[tuple[dict, dict]]] = {}
     static: dict[str, dict[str, Any]] = {}
     blob_bytes: Counter[str] = Counter()
-    try:
-        for chunk in reader.stream(store=entry):
-            _add_chunk(chunk, rows, static, blob_bytes)
-    except (RuntimeError, ValueError, OSError) as e:
-        raise _classify(shown, e) from e
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the footer rerun misses: the framing already told
+        try:
+            reader = RrdReader(path)
+            entry = _khepera_store(shown, reader.recordings())
+            for chunk in reader.stream(store=entry):
+                _add_chunk(chunk, rows, static, blob_bytes)
+        except (RuntimeError, ValueError, OSError) as e:
+            first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+            raise RecordingReadError(f"{shown}: cannot read recording: {first}") from e
     properties = {
         k.removeprefix("__properties/"): {c: _one(v) for c, v in comps.items()}
         for k, comps in static.items()
@@ -253,13 +215,25 @@ def _read(shown: Path, path: Path, truncated: bool) -> RecordingData:
         path=shown,
         application_id=entry.application_id,
         recording_id=entry.recording_id,
-        complete=complete and not truncated,
-        truncated=truncated,
+        complete=layout.closed,
+        truncated=layout.cut,
         properties=properties,
         static={k: v for k, v in static.items() if not k.startswith("__properties")},
         series={e: _series(e, r) for e, r in rows.items()},
         blob_bytes=dict(blob_bytes),
     )
+
+
+def _khepera_store(shown: Path, recordings: list[Any]) -> Any:
+    """The file's khepera-hil recording, or a :class:`ForeignFileError`."""
+    if not recordings:
+        raise ForeignFileError(f"{shown}: a rerun file without a recording in it")
+    entry = recordings[0]
+    if entry.application_id != APPLICATION_ID:
+        raise ForeignFileError(
+            f"{shown}: a rerun recording of {entry.application_id!r}, not of {APPLICATION_ID!r}"
+        )
+    return entry
 
 
 def _add_chunk(chunk: Any, rows: dict, static: dict, blob_bytes: Counter) -> None:

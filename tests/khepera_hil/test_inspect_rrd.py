@@ -6,6 +6,8 @@ import csv
 import functools
 import json
 import math
+import subprocess
+import sys
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -139,6 +141,22 @@ def test_cli_reports_a_truncated_file_in_one_line(recorded, tmp_path, capsys):
     assert "\n" not in str(e.value)
     assert main(["inspect", str(cut), "--partial", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["truncated"] is True
+
+
+def test_the_installed_command_refuses_a_cut_file_in_one_line_and_reads_it_with_partial(
+    recorded, tmp_path
+):
+    path, _ = recorded
+    cut = tmp_path / "cut.rrd"
+    cut.write_bytes(path.read_bytes()[: path.stat().st_size * 3 // 4])
+    khepera = [sys.executable, "-m", "khepera_hil", "inspect", str(cut)]
+    refused = subprocess.run(khepera, capture_output=True, text=True, timeout=120)
+    assert refused.returncode == 1 and refused.stdout == ""
+    (line,) = refused.stderr.strip().splitlines()
+    assert "cut.rrd" in line and "truncated" in line and "--partial" in line
+    read = subprocess.run([*khepera, "--partial", "--json"], capture_output=True, timeout=120)
+    assert read.returncode == 0
+    assert json.loads(read.stdout)["truncated"] is True
 
 
 @pytest.mark.parametrize(
