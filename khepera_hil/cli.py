@@ -13,13 +13,34 @@ import importlib
 import logging
 import os
 import pkgutil
+import signal
 import sys
-from collections.abc import Sequence
+import threading
+from collections.abc import Callable, Sequence
 
 from khepera_hil import __version__, commands
 
 EXIT_ERROR = 1
 EXIT_INTERRUPTED = 130
+EXIT_TERMINATED = 128 + signal.SIGTERM
+
+
+class Terminated(BaseException):
+    """SIGTERM as an exception in the main thread, so every ``with`` unwinds as on Ctrl-C:
+    the robot's motors are stopped and the recording is closed with its end."""
+
+
+def _raise_terminated(signum: int, frame: object) -> None:
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # a second SIGTERM ends a stuck clean-up
+    raise Terminated
+
+
+def _terminate_by_exception() -> Callable[[], None]:
+    """Make SIGTERM raise :class:`Terminated` (main thread only); returns the undo."""
+    if threading.current_thread() is not threading.main_thread():
+        return lambda: None
+    previous = signal.signal(signal.SIGTERM, _raise_terminated)
+    return lambda: signal.signal(signal.SIGTERM, previous or signal.SIG_DFL)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -52,8 +73,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     level = (logging.WARNING, logging.INFO, logging.DEBUG)[min(args.verbose, 2)]
     logging.basicConfig(level=level, format="%(asctime)s %(name)s %(levelname)s: %(message)s")
+    restore_sigterm = _terminate_by_exception()
     try:
         return int(args.func(args) or 0)
+    except Terminated:
+        print("khepera-hil: terminated", file=sys.stderr)
+        return EXIT_TERMINATED
     except KeyboardInterrupt:
         print("khepera-hil: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
@@ -62,6 +87,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise
         print(f"khepera-hil {args.command}: error: {type(e).__name__}: {e}", file=sys.stderr)
         return EXIT_ERROR
+    finally:
+        restore_sigterm()
 
 
 if __name__ == "__main__":

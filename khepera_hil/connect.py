@@ -110,7 +110,7 @@ def emulated_rig(
     world = World(config, clock)
     emulator = Emulator(world, transport=transport)
     with _closing_on_error(emulator.close):
-        driver = Khepera(emulator.port, clock=clock, stop_on_exit=False, quiet_s=0.01)
+        driver = Khepera(emulator.port, clock=clock, quiet_s=0.01)
         with _closing_on_error(driver.close):
             driver.connect()
             camera = SyntheticCamera(

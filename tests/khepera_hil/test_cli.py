@@ -55,3 +55,35 @@ def test_python_dash_m_is_the_same_command():
         check=True,
     )
     assert out.stdout.strip() == f"khepera-hil {__version__}"
+
+
+def test_sigterm_on_an_emulator_run_stops_the_motors_and_ends_the_recording(tmp_path):
+    import re
+    import signal
+
+    from khepera_hil.inspect_rrd import read_recording
+
+    rrd, csv = tmp_path / "run.rrd", tmp_path / "data.csv"
+    argv = [sys.executable, "-m", "khepera_hil", "-vv", "collect", "--emulator", "--n", "100000"]
+    argv += ["--out", str(csv), "--rrd", str(rrd), "--camera-size", "640x480"]
+    proc = subprocess.Popen(argv, cwd=tmp_path, stderr=subprocess.PIPE, text=True)
+    host = re.compile(r"sim\.traffic INFO: host b'(D,[-\d]+,[-\d]+)' -> robot b'd")
+    driving = 0
+    try:
+        for line in proc.stderr:  # wait until the robot is really driving
+            m = host.search(line)
+            driving += bool(m and m.group(1) != "D,0,0")
+            if driving == 3:
+                break
+        proc.send_signal(signal.SIGTERM)
+        rest = proc.stderr.read()
+        code = proc.wait(timeout=60)
+    finally:
+        proc.kill()
+    assert driving == 3, "the robot never drove"
+    assert code == 128 + signal.SIGTERM and "terminated" in rest and "Traceback" not in rest
+    assert host.findall(rest)[-1:] == ["D,0,0"]  # the emulated robot acknowledged the stop last
+    recording = read_recording(rrd)
+    assert recording.complete  # closed by its writer, not cut short
+    assert recording.series["serial/log"].column("command")[-1] == "D,0,0"
+    assert csv.read_text().endswith("\n")  # no half-written row
