@@ -16,10 +16,10 @@ import time
 
 import serial
 
+from drivers.protocol import BITS_PER_CHAR
 from khepera_hil.clock import SimClock
 from khepera_hil.robot import Pose
 from sim.emulator import Emulator
-from sim.pty import BITS_PER_CHAR
 from sim.world import World
 from sim.world_config import load_world
 

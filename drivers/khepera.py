@@ -22,177 +22,44 @@ exception), at interpreter exit and on SIGINT/SIGTERM (:class:`drivers.safety.St
 
 from __future__ import annotations
 
-import enum
 import logging
 import re
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, fields
+from dataclasses import fields
 from types import TracebackType
 
 import serial
 
 from drivers import protocol
-from drivers.protocol import BAUD_RATES  # Khepera I modes 1/2/3; the Khepera II adds 57600, 115200
+from drivers import units as unit_conv
+from drivers.errors import (
+    BadReply,
+    CommandRefused,
+    KheperaError,
+    LineNotQuiet,
+    PortError,
+    PortGone,
+    ReplyTimeout,
+    WrongRobot,
+)
+from drivers.line import LineReader, OverlongLine
+from drivers.port import close_port, open_port
+from drivers.protocol import BAUD_RATES, COMMAND_TERMINATORS
 from drivers.safety import StopGuard
+from drivers.values import DriverStats, MotorStatus, TrafficEvent, Versions
 from khepera_hil.clock import Clock
-from khepera_hil.robot import LinkError, WheelSpeeds
+from khepera_hil.robot import WheelSpeeds
 
 log = logging.getLogger(__name__)
 traffic_log = logging.getLogger("khepera_hil.traffic")
 
-TERMINATORS = (b"\n", b"\r", b"\r\n")
-BITS_PER_CHAR = 11
-"""1 start + 8 data + 2 stop bits."""
-DEFAULT_PULSE_MM = 0.08
-SPEED_PERIOD_S = 0.01
-"""A speed unit is one pulse per 10 ms."""
 RETRY_SAFE_SETTERS = frozenset("ACDFGJP")
 """Setters of an absolute value: sending one twice leaves the robot as sending it once."""
-MAX_REPLY_LINE = 256
-"""A longer unterminated run of bytes is garbage, not a reply."""
 LOCK_WAIT_S = 1.0
 """How long an exit or signal stop waits for a transaction in another thread to finish."""
-POLL_S = 0.01
-"""Longest single blocking read; bounds how far a deadline can be overshot."""
-
-_EOL = re.compile(rb"[\r\n]")
 _REPLY_SHAPE = re.compile(r"^[a-z](,|$)")
-
-
-# --- errors ---------------------------------------------------------------------------------
-
-
-class KheperaError(LinkError):
-    """Base of every driver error; ``command`` is the command line, ``raw`` the last bytes seen."""
-
-    def __init__(self, message: str, raw: bytes = b"", command: str = "") -> None:
-        Exception.__init__(self, f"{message} (raw: {raw!r})" if raw else message)
-        self.raw = raw
-        self.command = command
-
-
-class PortError(KheperaError):
-    """The serial port cannot be opened or used (missing, busy, no permission, closed)."""
-
-
-class PortGone(PortError):
-    """The port disappeared (USB unplugged) and did not come back within the reconnect budget."""
-
-
-class ReplyTimeout(KheperaError):
-    """No complete reply within the time the baud rate and the reply's length allow."""
-
-
-class BadReply(KheperaError, protocol.MalformedReply):
-    """Garbage, a reply of another command, or extra data after the reply, on every attempt."""
-
-
-class CommandRefused(KheperaError, protocol.ErrorReply):
-    """The robot answered ``z,...`` or ``Command not found`` on every attempt."""
-
-
-class WrongRobot(KheperaError, protocol.UnsupportedDialect):
-    """The peer is not a Khepera I/II (a Khepera III, or something else entirely)."""
-
-
-class LineNotQuiet(KheperaError):
-    """The peer keeps sending unasked: not a Khepera, or a wrong baud rate."""
-
-
-# --- value types ----------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class Versions:
-    """The ``B`` reply: BIOS and protocol versions, e.g. ``5.02`` and ``5.01``."""
-
-    bios: str
-    protocol: str
-
-
-class MotorMode(enum.IntEnum):
-    """How a motor is driven, as ``K`` reports it."""
-
-    SPEED = 0
-    POSITION = 1
-    PWM = 2
-
-
-@dataclass(frozen=True)
-class MotorStatus:
-    """The ``K`` reply per motor: on target (position mode), control mode, controller error."""
-
-    left_on_target: bool
-    left_mode: MotorMode
-    left_error: int
-    right_on_target: bool
-    right_mode: MotorMode
-    right_error: int
-
-    @property
-    def on_target(self) -> bool:
-        return self.left_on_target and self.right_on_target
-
-    @classmethod
-    def from_values(cls, values: tuple[int, ...]) -> MotorStatus:
-        tl, ml, el, tr, mr, er = values
-        return cls(bool(tl), MotorMode(ml), el, bool(tr), MotorMode(mr), er)
-
-
-@dataclass(frozen=True)
-class DriverStats:
-    """Counters since the driver was made.
-
-    ``transactions`` commands asked for; ``retries`` re-sends; ``errors`` failed attempts of any
-    kind; ``timeouts`` the failed attempts that were timeouts; ``reconnects`` successful port
-    reopenings; ``banners`` robot resets seen; ``discarded_lines`` stale or unasked lines thrown
-    away; ``failures`` commands that raised after all attempts.
-    """
-
-    transactions: int = 0
-    retries: int = 0
-    errors: int = 0
-    timeouts: int = 0
-    reconnects: int = 0
-    banners: int = 0
-    discarded_lines: int = 0
-    failures: int = 0
-
-
-@dataclass(frozen=True)
-class TrafficEvent:
-    """One attempt of one command: line sent, reply or error; attempt 0 is a resync."""
-
-    t_s: float
-    command: str
-    reply: str | None
-    error: str | None
-    attempt: int
-
-
-# --- units ----------------------------------------------------------------------------------
-
-
-def speed_to_mm_s(units: float, pulse_mm: float = DEFAULT_PULSE_MM) -> float:
-    """Khepera speed units (pulses / 10 ms) to mm/s."""
-    return units * pulse_mm / SPEED_PERIOD_S
-
-
-def mm_s_to_speed(v_mm_s: float, pulse_mm: float = DEFAULT_PULSE_MM) -> float:
-    """mm/s to Khepera speed units (not rounded: see ``WheelSpeeds.clipped``)."""
-    return v_mm_s * SPEED_PERIOD_S / pulse_mm
-
-
-def pulses_to_mm(pulses: float, pulse_mm: float = DEFAULT_PULSE_MM) -> float:
-    """Encoder pulses to millimetres of wheel travel."""
-    return pulses * pulse_mm
-
-
-def mm_to_pulses(mm: float, pulse_mm: float = DEFAULT_PULSE_MM) -> float:
-    """Millimetres of wheel travel to encoder pulses (not rounded)."""
-    return mm / pulse_mm
 
 
 def is_retry_safe(letter: str, args: tuple[int, ...]) -> bool:
@@ -247,7 +114,7 @@ class Khepera:
         timeout_margin_s: float = 0.2,
         firmware_latency_s: float = 0.02,
         quiet_s: float = 0.05,
-        pulse_mm: float = DEFAULT_PULSE_MM,
+        pulse_mm: float = unit_conv.DEFAULT_PULSE_MM,
         exclusive: bool = True,
         reconnect: bool = True,
         reconnect_attempts: int = 5,
@@ -257,8 +124,9 @@ class Khepera:
     ) -> None:
         if baudrate not in BAUD_RATES:
             raise ValueError(f"baud rate {baudrate} not supported; use one of {BAUD_RATES}")
-        if terminator not in TERMINATORS:
-            raise ValueError(f"terminator must be one of {TERMINATORS}, got {terminator!r}")
+        if terminator not in COMMAND_TERMINATORS:
+            known = COMMAND_TERMINATORS
+            raise ValueError(f"terminator must be one of {known}, got {terminator!r}")
         if retries < 0 or reconnect_attempts < 0:
             raise ValueError("retries and reconnect_attempts must be >= 0")
         if min(timeout_margin_s, firmware_latency_s, quiet_s, reconnect_backoff_s) < 0:
@@ -285,7 +153,7 @@ class Khepera:
         self._clock = clock
         self._t0 = time.monotonic()
         self._lock = threading.RLock()
-        self._rx = bytearray()
+        self._line: LineReader | None = None
         self._counts = {f.name: 0 for f in fields(DriverStats)}
         self._listeners: list[Callable[[TrafficEvent], None]] = []
         self._closed = False
@@ -297,7 +165,7 @@ class Khepera:
     @property
     def char_time_s(self) -> float:
         """Wire time of one character at this baud rate."""
-        return BITS_PER_CHAR / self.baudrate
+        return protocol.char_time_s(self.baudrate)
 
     @property
     def is_open(self) -> bool:
@@ -454,16 +322,16 @@ class Khepera:
     # --- units ---
 
     def speed_to_mm_s(self, units: float) -> float:
-        return speed_to_mm_s(units, self.pulse_mm)
+        return unit_conv.speed_to_mm_s(units, self.pulse_mm)
 
     def mm_s_to_speed(self, v_mm_s: float) -> float:
-        return mm_s_to_speed(v_mm_s, self.pulse_mm)
+        return unit_conv.mm_s_to_speed(v_mm_s, self.pulse_mm)
 
     def pulses_to_mm(self, pulses: float) -> float:
-        return pulses_to_mm(pulses, self.pulse_mm)
+        return unit_conv.pulses_to_mm(pulses, self.pulse_mm)
 
     def mm_to_pulses(self, mm: float) -> float:
-        return mm_to_pulses(mm, self.pulse_mm)
+        return unit_conv.mm_to_pulses(mm, self.pulse_mm)
 
     # --- transactions ---
 
@@ -538,7 +406,7 @@ class Khepera:
         while True:
             raw = self._read_line(deadline)
             if raw is None:
-                raise _Failed(ReplyTimeout, "no reply in time", bytes(self._rx))
+                raise _Failed(ReplyTimeout, "no reply in time", self._reader().pending)
             text = raw.decode("ascii", "replace")
             if _has_banner(text):
                 self._saw_banner(text)
@@ -560,8 +428,8 @@ class Khepera:
             raise _Failed(CommandRefused, f"robot refused: {text!r}", raw) from None
         except protocol.ProtocolError as e:
             raise _Failed(BadReply, f"garbage reply: {e}", raw) from None
-        if self._rx.strip(b"\r\n"):
-            extra = bytes(self._rx)
+        if self._reader().pending.strip(b"\r\n"):
+            extra = self._reader().pending
             raise _Failed(BadReply, "unexpected data after the reply (line out of step)", extra)
         return values
 
@@ -578,94 +446,39 @@ class Khepera:
 
     # --- line discipline ---
 
+    def _reader(self) -> LineReader:
+        assert self._line is not None
+        return self._line
+
     def _read_line(self, deadline: float) -> bytes | None:
-        """The next non-empty line from the port, or None at the deadline."""
-        while True:
-            line = self._pop_line()
-            if line is not None:
-                return line
-            if len(self._rx) > MAX_REPLY_LINE:
-                raw = bytes(self._rx)
-                self._rx.clear()
-                raise _Failed(BadReply, "over-long line without a terminator", raw)
-            if time.monotonic() >= deadline:
-                return None
-            self._fill()
-
-    def _pop_line(self) -> bytes | None:
-        while True:
-            m = _EOL.search(self._rx)
-            if m is None:
-                return None
-            line = bytes(self._rx[: m.start()])
-            del self._rx[: m.end()]
-            if line:
-                return line
-
-    def _fill(self) -> bool:
-        """Read what arrives within one poll slice into the buffer; True if anything came."""
-        port = self._port
-        assert port is not None
-        data = port.read(1)
-        if not data:
-            return False
-        waiting = port.in_waiting
-        if waiting:
-            data += port.read(waiting)
-        self._traffic("RX", data)
-        self._rx += data
-        return True
+        try:
+            return self._reader().read_line(deadline)
+        except OverlongLine as e:
+            raise _Failed(BadReply, str(e), e.raw) from None
 
     def _write(self, line: bytes) -> None:
-        assert self._port is not None
-        self._traffic("TX", line)
-        self._port.write(line)
+        self._reader().write(line)
 
     def _discard_waiting(self) -> None:
         """Throw away everything received before the command is sent: it cannot be its answer."""
-        assert self._port is not None
-        waiting = self._port.in_waiting
-        if waiting:
-            data = self._port.read(waiting)
-            self._traffic("RX", data)
-            self._rx += data
-        self._discard_lines()
+        for line in self._reader().take_waiting():
+            self._discard(line)
 
-    def _discard_lines(self) -> None:
-        while (line := self._pop_line()) is not None:
-            text = line.decode("ascii", "replace")
-            if _has_banner(text):
-                self._saw_banner(text)
-            else:
-                self._count("discarded_lines")
-                log.debug("discarded stale line %r", line)
-        self._rx.clear()
+    def _discard(self, line: bytes) -> None:
+        text = line.decode("ascii", "replace")
+        if _has_banner(text):
+            self._saw_banner(text)
+        else:
+            self._count("discarded_lines")
+            log.debug("discarded stale line %r", line)
 
     def _drain(self) -> None:
         """Read and discard until the line has been silent for ``quiet_s``."""
-        start = last = time.monotonic()
-        while True:
-            got = self._fill()
-            now = time.monotonic()
-            self._discard_lines_keep_partial()
-            if got:
-                last = now
-            elif now - last >= self.quiet_s:
-                self._rx.clear()
-                return
-            if now - start > self.max_drain_s:
-                self._rx.clear()
-                raise LineNotQuiet(
-                    f"{self.port_name} kept sending for {self.max_drain_s:.1f} s unasked: not a "
-                    f"Khepera, or the baud rate ({self.baudrate}) does not match the robot's"
-                )
-
-    def _discard_lines_keep_partial(self) -> None:
-        partial_start = max(self._rx.rfind(b"\n"), self._rx.rfind(b"\r")) + 1
-        partial = bytes(self._rx[partial_start:])
-        del self._rx[partial_start:]
-        self._discard_lines()
-        self._rx += partial
+        if not self._reader().drain(self.quiet_s, self.max_drain_s, self._discard):
+            raise LineNotQuiet(
+                f"{self.port_name} kept sending for {self.max_drain_s:.1f} s unasked: not a "
+                f"Khepera, or the baud rate ({self.baudrate}) does not match the robot's"
+            )
 
     def _drain_quietly(self) -> None:
         try:
@@ -698,17 +511,15 @@ class Khepera:
         while True:
             raw = self._read_line(deadline)
             if raw is None:
-                raise _Failed(ReplyTimeout, "no reply to the resync probe", bytes(self._rx))
+                raise _Failed(ReplyTimeout, "no reply to the resync probe", self._reader().pending)
             text = raw.decode("ascii", "replace")
             try:
                 values = protocol.decode_reply(raw, letter)
             except protocol.ProtocolError:
-                if _has_banner(text):
-                    self._saw_banner(text)
-                else:
-                    self._count("discarded_lines")
+                self._discard(raw)
                 continue
-            self._discard_lines_keep_partial()
+            for rest in self._reader().take_waiting():
+                self._discard(rest)
             return values, text
 
     def _saw_banner(self, text: str) -> None:
@@ -722,40 +533,14 @@ class Khepera:
     # --- port handling ---
 
     def _open_port(self) -> None:
-        port = self._given_port
-        try:
-            if port is None:
-                port = serial.serial_for_url(self.port_name, do_not_open=True)
-            self._configure(port)
-            if not port.is_open:
-                port.open()
-        except (serial.SerialException, OSError, ValueError) as e:
-            raise PortError(_open_message(self.port_name, e)) from e
+        port = open_port(self.port_name, self._given_port, self.baudrate, self.exclusive)
         self._port = port
-        self._rx.clear()
-
-    def _configure(self, port: serial.SerialBase) -> None:
-        port.baudrate = self.baudrate
-        port.bytesize = serial.EIGHTBITS
-        port.parity = serial.PARITY_NONE
-        port.stopbits = serial.STOPBITS_TWO
-        port.xonxoff = False
-        port.rtscts = False
-        port.dsrdtr = False
-        port.timeout = POLL_S
-        port.write_timeout = 2.0
-        if type(port).__module__ == "serial.serialposix":
-            port.exclusive = self.exclusive  # flock; URL backends have no such thing
+        self._line = LineReader(port, self._traffic)
 
     def _close_port(self) -> None:
-        port = self._port
-        if port is None:
-            return
-        try:
-            port.close()
-        except (serial.SerialException, OSError) as e:
-            log.debug("closing %s: %s", self.port_name, e)
-        self._rx.clear()
+        if self._port is not None:
+            close_port(self._port, self.port_name)
+        self._line = None
 
     def _recover_port(self, cause: BaseException) -> None:
         """Close and reopen the same port with bounded backoff; PortGone when it stays away."""
@@ -873,20 +658,3 @@ def _has_banner(text: str) -> bool:
     """A reset banner, also behind the noise a power glitch leaves on the line."""
     start = text.find(protocol.BANNER_FIRST)
     return start >= 0 and protocol.is_banner(text[start:])
-
-
-def _open_message(port: str, e: BaseException) -> str:
-    text = str(e)
-    hint = ""
-    if "No such file" in text or "Errno 2]" in text:
-        hint = " (is the cable plugged in? `python -m serial.tools.list_ports` lists the ports)"
-    elif "Permission denied" in text or "Errno 13]" in text:
-        hint = " (join the port's group, e.g. `sudo usermod -aG dialout $USER`, and log in again)"
-    elif "lock" in text.lower() or "busy" in text.lower():
-        hint = " (another program has the port open)"
-    elif port.startswith("emulator://"):
-        hint = (
-            " (emulator:// ports live only inside the process that made the Emulator; from"
-            " another process open the pty path that `khepera-hil emulate` prints)"
-        )
-    return f"cannot open serial port {port}: {text}{hint}"

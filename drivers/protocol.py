@@ -18,6 +18,10 @@ BANNER_LINES = (
 COMMAND_NOT_FOUND = "Command not found"
 PROTOCOL_ERROR = "Protocol error"
 REPLY_TERMINATOR = b"\r\n"
+COMMAND_TERMINATORS = (b"\n", b"\r", b"\r\n")
+"""What a host may end a command line with; the ROM takes any of them."""
+BITS_PER_CHAR = 11
+"""One character on the wire, 8N2: 1 start + 8 data + 2 stop bits."""
 BAUD_RATES = (9600, 19200, 38400, 57600, 115200)
 """Rates a Khepera runs at: modes 1-3 of the Khepera I, plus 57600 and 115200 on the Khepera II."""
 MAX_LINE = 64
@@ -28,6 +32,11 @@ _U10 = (0, 1023)
 _GAIN = (0, 32767)
 _POS = (-(2**23 - 2), 2**23 - 2)
 _BIT = (0, 1)
+
+
+def char_time_s(baud: int | None) -> float:
+    """Wire time of one character at ``baud``; 0 for an unpaced line (``None``)."""
+    return BITS_PER_CHAR / baud if baud else 0.0
 
 
 class ProtocolError(Exception):

@@ -23,9 +23,9 @@ import threading
 import time
 import tty
 
+from drivers.protocol import char_time_s
 from sim.link import DeviceLink
 
-BITS_PER_CHAR = 11
 _POLL_S = 0.05
 _LINE_END = (0x0A, 0x0D)
 _MISHEARD = b"z,Command not found\r\n"
@@ -35,11 +35,6 @@ _TERMIOS_BAUD = {
     for rate in (1200, 2400, 4800, 9600, 19200, 38400, 57600, 115200, 230400)
 }
 log = logging.getLogger(__name__)
-
-
-def char_time_s(baud: int | None) -> float:
-    """Wire time of one 8N2 character (start + 8 data + 2 stop bits); 0 without pacing."""
-    return BITS_PER_CHAR / baud if baud else 0.0
 
 
 class PtyTransport:

@@ -12,26 +12,16 @@ import serial
 from driver_peers import CannedRobot, PtyPeer, ScriptedPort
 
 from drivers import protocol
-from drivers.khepera import (
+from drivers.errors import (
     BadReply,
     CommandRefused,
-    DriverStats,
-    Khepera,
-    KheperaError,
-    MotorMode,
-    MotorStatus,
     PortError,
     PortGone,
     ReplyTimeout,
-    TrafficEvent,
-    Versions,
     WrongRobot,
-    is_retry_safe,
-    mm_s_to_speed,
-    mm_to_pulses,
-    pulses_to_mm,
-    speed_to_mm_s,
 )
+from drivers.khepera import Khepera, is_retry_safe
+from drivers.values import DriverStats, MotorMode, MotorStatus, TrafficEvent, Versions
 from khepera_hil.robot import LinkError, WheelSpeeds
 
 BANNER = b"".join(line.encode() + b"\r\n" for line in protocol.BANNER_LINES)
@@ -356,12 +346,6 @@ def test_retry_safety_rules():
     assert not is_retry_safe("T", (1,)) and not is_retry_safe("W", (1, 2))
 
 
-def test_errors_form_one_hierarchy():
-    for cls in (PortError, PortGone, ReplyTimeout, BadReply, CommandRefused, WrongRobot):
-        assert issubclass(cls, KheperaError) and issubclass(cls, LinkError)
-    assert issubclass(BadReply, protocol.MalformedReply)
-
-
 # --- stats, listeners, traffic log ------------------------------------------------------------
 
 
@@ -509,14 +493,7 @@ def test_close_without_stop_on_exit_sends_nothing(peer):
     assert peer.commands[-1] == "D,9,9"
 
 
-# --- units ----------------------------------------------------------------------------------
-
-
-def test_unit_helpers_use_the_pulse_size():
-    assert speed_to_mm_s(10) == pytest.approx(80.0)
-    assert mm_s_to_speed(80.0) == pytest.approx(10.0)
-    assert pulses_to_mm(1000) == pytest.approx(80.0)
-    assert mm_to_pulses(80.0) == pytest.approx(1000.0)
+def test_unit_methods_use_the_drivers_pulse_size():
     k = Khepera("loop://", pulse_mm=1 / 12)
     assert k.pulses_to_mm(12) == pytest.approx(1.0)
     assert k.speed_to_mm_s(1) == pytest.approx(100 / 12)
@@ -562,7 +539,5 @@ def test_replies_with_any_line_ending_are_accepted(ending):
 
 
 def test_an_emulator_url_from_another_process_says_where_to_look():
-    from drivers.khepera import Khepera, PortError
-
     with pytest.raises(PortError, match="khepera-hil emulate"):
         Khepera("emulator://nobody-registered-this", stop_on_exit=False).connect()

@@ -6,7 +6,9 @@ import time
 
 import pytest
 
-from drivers.khepera import Khepera, KheperaError, MotorMode, Versions
+from drivers.errors import KheperaError
+from drivers.khepera import Khepera
+from drivers.values import MotorMode, Versions
 from khepera_hil.clock import SimClock
 from khepera_hil.robot import WheelSpeeds
 from sim.emulator import Emulator

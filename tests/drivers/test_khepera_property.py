@@ -7,7 +7,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from drivers import protocol
-from drivers.khepera import Khepera, KheperaError
+from drivers.errors import KheperaError
+from drivers.khepera import Khepera
 
 READS = {
     "E": lambda k: tuple(k.read_speed().__dict__.values()),

@@ -8,7 +8,7 @@ import json
 import pytest
 from driver_peers import CannedRobot, PtyPeer
 
-from drivers.khepera import KheperaError, PortError
+from drivers.errors import KheperaError, PortError
 from khepera_hil.commands import probe
 from sim.emulator import Emulator
 

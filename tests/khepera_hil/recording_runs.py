@@ -15,7 +15,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from drivers.khepera import TrafficEvent
+from drivers.values import TrafficEvent
 from khepera_hil.recording import Recorder, RecorderConfig
 from khepera_hil.robot import (
     SPEED_UNIT_MM_S,

@@ -16,7 +16,7 @@ import rerun as rr
 from command_runner import run_command
 from recording_runs import ERROR_STEPS, LOST_FRAMES, RETRY_STEPS, TARGET, record
 
-from drivers.khepera import TrafficEvent
+from drivers.values import TrafficEvent
 from khepera_hil.commands import inspect
 from khepera_hil.connect import emulated_rig
 from khepera_hil.inspect_rrd import (

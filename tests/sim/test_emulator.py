@@ -210,7 +210,8 @@ def test_emulate_rejects_bad_arguments(args, word):
 
 @pytest.mark.parametrize("transport", ["pty", "inprocess"])
 def test_the_driver_runs_every_command_against_the_emulator(transport):
-    from drivers.khepera import Khepera, MotorMode
+    from drivers.khepera import Khepera
+    from drivers.values import MotorMode
 
     clock = SimClock()
     world = World(load_world(), clock)
@@ -246,7 +247,8 @@ def test_the_driver_runs_every_command_against_the_emulator(transport):
 
 
 def test_the_driver_never_returns_another_commands_data_through_faults():
-    from drivers.khepera import Khepera, KheperaError
+    from drivers.errors import KheperaError
+    from drivers.khepera import Khepera
 
     world = World(load_world(), SimClock())
     faults = FaultConfig(

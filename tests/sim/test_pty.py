@@ -8,11 +8,11 @@ import time
 import pytest
 import serial
 
-from drivers.protocol import COMMANDS, decode_reply
+from drivers.protocol import COMMANDS, char_time_s, decode_reply
 from khepera_hil.clock import SimClock
 from sim.device import KheperaDevice
 from sim.link import DeviceLink
-from sim.pty import PtyTransport, char_time_s
+from sim.pty import PtyTransport
 from sim.world import World
 from sim.world_config import load_world
 

@@ -1,0 +1,76 @@
+"""Opening, configuring and closing the serial port: 8N2 at the robot's rate, no flow control.
+
+``exclusive`` takes pyserial's advisory lock (``flock``), so a second program that also locks
+(another driver, ``minicom``) cannot open the port while the driver has it.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import serial
+
+from drivers.errors import PortError
+
+log = logging.getLogger(__name__)
+
+POLL_S = 0.01
+"""Longest single blocking read; bounds how far a deadline can be overshot."""
+WRITE_TIMEOUT_S = 2.0
+
+
+def open_port(
+    name: str, given: serial.SerialBase | None, baudrate: int, exclusive: bool
+) -> serial.SerialBase:
+    """``given``, or the port ``name`` (device path or pyserial URL) names: configured, open."""
+    port = given
+    try:
+        if port is None:
+            port = serial.serial_for_url(name, do_not_open=True)
+        configure(port, baudrate, exclusive)
+        if not port.is_open:
+            port.open()
+    except (serial.SerialException, OSError, ValueError) as e:
+        raise PortError(open_message(name, e)) from e
+    return port
+
+
+def configure(port: serial.SerialBase, baudrate: int, exclusive: bool) -> None:
+    """The Khepera's line settings; the read timeout is one poll slice."""
+    port.baudrate = baudrate
+    port.bytesize = serial.EIGHTBITS
+    port.parity = serial.PARITY_NONE
+    port.stopbits = serial.STOPBITS_TWO
+    port.xonxoff = False
+    port.rtscts = False
+    port.dsrdtr = False
+    port.timeout = POLL_S
+    port.write_timeout = WRITE_TIMEOUT_S
+    if type(port).__module__ == "serial.serialposix":
+        port.exclusive = exclusive  # flock; URL backends have no such thing
+
+
+def close_port(port: serial.SerialBase, name: str) -> None:
+    """Close, logging (not raising) what a vanished device says."""
+    try:
+        port.close()
+    except (serial.SerialException, OSError) as e:
+        log.debug("closing %s: %s", name, e)
+
+
+def open_message(port: str, e: BaseException) -> str:
+    """Why ``port`` did not open, with the likely fix."""
+    text = str(e)
+    hint = ""
+    if "No such file" in text or "Errno 2]" in text:
+        hint = " (is the cable plugged in? `python -m serial.tools.list_ports` lists the ports)"
+    elif "Permission denied" in text or "Errno 13]" in text:
+        hint = " (join the port's group, e.g. `sudo usermod -aG dialout $USER`, and log in again)"
+    elif "lock" in text.lower() or "busy" in text.lower():
+        hint = " (another program has the port open)"
+    elif port.startswith("emulator://"):
+        hint = (
+            " (emulator:// ports live only inside the process that made the Emulator; from"
+            " another process open the pty path that `khepera-hil emulate` prints)"
+        )
+    return f"cannot open serial port {port}: {text}{hint}"
