@@ -19,8 +19,11 @@ from khepera_hil.recording import Recorder, add_recording_args
 from khepera_hil.rig import Rig
 
 if TYPE_CHECKING:
-    from sim.camera import CameraConfig
+    from khepera_hil.robot import FrameSource
+    from sim.camera import CameraConfig, SyntheticCamera
+    from sim.realism import Realism
     from sim.world_config import WorldConfig
+    from vision.calibration import Intrinsics
     from vision.markers import MarkerLayout
 
 DEFAULT_WORLD = "default"
@@ -46,6 +49,16 @@ def add_robot_args(parser: argparse.ArgumentParser, *, recording: bool = True) -
     )
     g.add_argument("--seed", type=int, default=0, help="emulator seed (default 0)")
     g.add_argument(
+        "--realism",
+        choices=("none", "lab"),
+        default=None,
+        help=(
+            "how imperfect the emulator is: none (ideal) or lab (30 fps camera ~100 ms late, "
+            "JPEG, dropped frames, motor lag, wheel gain errors, 9600-baud line, estimated "
+            "intrinsics); default: the world file's [realism] table, else none"
+        ),
+    )
+    g.add_argument(
         "--camera-size",
         type=pixel_size,
         default=(1280, 720),
@@ -62,6 +75,8 @@ def check_robot_args(parser: argparse.ArgumentParser, args: argparse.Namespace) 
         parser.error("give either --port (a real robot) or --emulator, not both")
     if not args.emulator and not args.port:
         parser.error("say which robot: --port PORT --camera SRC, or --emulator [WORLD]")
+    if args.port and args.realism:
+        parser.error("--realism is for the emulator; a real robot brings its own")
     if args.port and not args.camera:
         parser.error("--port needs --camera SRC (the overhead camera)")
     if args.arena:
@@ -91,24 +106,36 @@ def emulated_rig(
     camera_config: CameraConfig | None = None,
     transport: str = "inprocess",
     layout: MarkerLayout | None = None,
+    realism: Realism | None = None,
 ) -> Rig:
-    """The built-in emulator as a Rig: SimClock, serial driver, synthetic camera and tracker."""
+    """The built-in emulator as a Rig: SimClock, serial driver, synthetic camera and tracker.
+
+    ``realism`` (None: the world config's) makes it as imperfect as a lab, in simulated time:
+    the line paced on the simulated clock, a late and lossy camera, estimated intrinsics."""
     from drivers.khepera import Khepera
     from sim.camera import CameraConfig, SyntheticCamera
     from sim.emulator import Emulator
     from sim.world import World
     from sim.world_config import load_world
-    from vision.calibration import Intrinsics
     from vision.markers import MarkerLayout
     from vision.tracker import Tracker
 
     config = replace(world_config or load_world(), seed=seed)
+    if realism is not None:
+        config = replace(config, realism=realism)
+    realism = config.realism
     layout = replace(
         layout or MarkerLayout(), arena_w_mm=config.arena_w_mm, arena_h_mm=config.arena_h_mm
     )
     clock = SimClock()
     world = World(config, clock)
-    emulator = Emulator(world, transport=transport)
+    emulator = Emulator(
+        world,
+        transport=transport,
+        baud=realism.baud,
+        firmware_delay_s=realism.firmware_delay_s,
+        clock_pacing=True,
+    )
     with _closing_on_error(emulator.close):
         driver = Khepera(emulator.port, clock=clock, quiet_s=0.01)
         with _closing_on_error(driver.close):
@@ -116,8 +143,7 @@ def emulated_rig(
             camera = SyntheticCamera(
                 world, replace(camera_config or CameraConfig(), seed=seed), layout
             )
-            w, h = camera.image_size
-            tracker = Tracker(layout, Intrinsics(camera.camera_matrix, camera.dist_coeffs, w, h))
+            tracker = Tracker(layout, tracker_intrinsics(camera, realism, seed))
             recorder = recorder or Recorder.disabled()
             recorder.log_arena(
                 config.arena_w_mm,
@@ -127,7 +153,7 @@ def emulated_rig(
             )
             return Rig(
                 driver,
-                camera,
+                lab_source(camera, realism, seed),
                 tracker,
                 clock,
                 recorder=recorder,
@@ -136,8 +162,30 @@ def emulated_rig(
             )
 
 
+def lab_source(camera: SyntheticCamera, realism: Realism, seed: int, **kw: bool) -> FrameSource:
+    """The synthetic camera as ``realism`` says a lab camera behaves (itself when ideal)."""
+    from sim.lab_camera import LabCamera
+
+    if realism.camera_fps is None and realism.jpeg_quality is None and realism.exposure_s is None:
+        return camera
+    return LabCamera(camera, realism, seed=seed, **kw)
+
+
+def tracker_intrinsics(camera: SyntheticCamera, realism: Realism, seed: int) -> Intrinsics:
+    """The intrinsics a tracker of this camera uses: estimated from board views like a lab's
+    when ``realism`` says so, else the camera's true ones."""
+    from sim.lab_calibration import estimated_intrinsics
+    from vision.calibration import Intrinsics
+
+    if realism.estimated_intrinsics:
+        return estimated_intrinsics(camera, realism.jpeg_quality, seed)
+    w, h = camera.image_size
+    return Intrinsics(camera.camera_matrix, camera.dist_coeffs, w, h)
+
+
 def _emulated_from_args(args: argparse.Namespace, recorder: Recorder) -> Rig:
     from sim.camera import CameraConfig
+    from sim.realism import realism_named
     from sim.world_config import load_world
 
     world = load_world(None if args.emulator == DEFAULT_WORLD else args.emulator)
@@ -149,6 +197,7 @@ def _emulated_from_args(args: argparse.Namespace, recorder: Recorder) -> Rig:
         camera_config=CameraConfig(width_px=w, height_px=h),
         transport="pty",
         layout=_layout(args),
+        realism=realism_named(args.realism) if args.realism else None,
     )
 
 

@@ -3,6 +3,8 @@
 ``Emulator()`` serves the default world in wall time on a pty; for simulated time build the
 world on a clock you own, ``Emulator(World(config, SimClock()))``, and advance it yourself.
 ``transport="inprocess"`` publishes the robot as ``emulator://NAME`` instead (fast, no threads).
+``baud`` paces the pty in wall time; with ``clock_pacing`` (a simulated world clock, any
+transport) the wire time at ``baud`` and the firmware delay are charged to the world's clock.
 """
 
 from __future__ import annotations
@@ -40,19 +42,26 @@ class Emulator:
         faults: FaultConfig | None = None,
         name: str | None = None,
         turrets: Mapping[int, Turret] | None = None,
+        clock_pacing: bool = False,
     ) -> None:
         if transport not in TRANSPORTS:
             raise ValueError(f"transport must be one of {TRANSPORTS}, got {transport!r}")
-        if (baud is not None or robot_baud is not None) and transport != "pty":
-            raise ValueError("baud-rate pacing and a running-mode rate need the pty transport")
+        if baud is not None and transport != "pty" and not clock_pacing:
+            raise ValueError("baud-rate pacing needs the pty transport (or clock_pacing)")
+        if robot_baud is not None and transport != "pty":
+            raise ValueError("a running-mode rate needs the pty transport")
         self.world = world if world is not None else _default_world()
+        if clock_pacing and not self.world.clock.simulated:
+            raise ValueError("clock_pacing needs a world on a simulated clock")
         self.device = KheperaDevice(self.world, turrets=turrets)
-        self.link = DeviceLink(self.device, faults, firmware_delay_s)
+        pacing = {"sim_clock": self.world.clock, "sim_baud": baud} if clock_pacing else {}
+        self.link = DeviceLink(self.device, faults, firmware_delay_s, **pacing)
+        wall_baud = None if clock_pacing else baud
         self.transport = transport
         self._pty: PtyTransport | None = None
         self._name: str | None = None
         if transport == "pty":
-            self._pty = PtyTransport(self.link, baud=baud, robot_baud=robot_baud)
+            self._pty = PtyTransport(self.link, baud=wall_baud, robot_baud=robot_baud)
             self.device.on_serial = self._set_baud
             self.port = self._pty.path
         else:

@@ -27,6 +27,7 @@ from khepera_hil.robot import (
     WheelSpeeds,
     wrap_angle,
 )
+from sim.pose_history import Breakpoint, PoseHistory
 from sim.world_config import WorldConfig
 from sim.world_geometry import disc_outline
 from sim.world_motors import (
@@ -101,7 +102,10 @@ class World:
         self._ambient_gain = np.clip(
             1.0 + s.ambient_gain_spread * gains.standard_normal(SENSOR_COUNT), 0.3, 2.0
         )
-        self._wheels = (Wheel(), Wheel())
+        tau = config.realism.motor_tau_s
+        self._wheels = (Wheel(tau_s=tau), Wheel(tau_s=tau))
+        self._gains = config.realism.wheel_gains(config.seed)
+        self._history: PoseHistory | None = None
         self._t = clock.now()
         self._pose = Pose(config.start.x_mm, config.start.y_mm, wrap_angle(config.start.theta_rad))
         self._collisions = 0
@@ -117,13 +121,36 @@ class World:
             self._sync()
             return self._pose
 
+    def keep_history(self, window_s: float) -> None:
+        """Remember the last ``window_s`` seconds of motion, for :meth:`pose_at` (a camera
+        with latency renders the past)."""
+        with self._lock:
+            self._sync()
+            if self._history is None or self._history.window_s < window_s:
+                self._history = PoseHistory(self.config.robot.axle_mm, window_s)
+                self._note()
+
+    def pose_at(self, t_s: float) -> tuple[Pose, tuple[float, float]]:
+        """(pose, (v_mm_s, omega_rad_s)) at the recent world time ``t_s`` (not in the future).
+
+        Without :meth:`keep_history`, or before the history began, the pose now."""
+        with self._lock:
+            self._sync()
+            past = self._history.at(t_s) if self._history is not None else None
+            if past is None or t_s >= self._t:
+                return self._pose, self._velocity_now()
+            return past
+
     def velocity(self) -> tuple[float, float]:
         """(v_mm_s, omega_rad_s) now, for motion blur; at a wall, the forward part that moves."""
         with self._lock:
             self._sync()
-            vl, vr = self._ground_speeds()
-            through = self._through if self._in_contact else 1.0
-            return through * (vl + vr) / 2, (vr - vl) / self.config.robot.axle_mm
+            return self._velocity_now()
+
+    def _velocity_now(self) -> tuple[float, float]:
+        vl, vr = self._ground_speeds()
+        through = self._through if self._in_contact else 1.0
+        return through * (vl + vr) / 2, (vr - vl) / self.config.robot.axle_mm
 
     def set_pose(self, pose: Pose) -> None:
         """Teleport the robot (experiments, tests); ValueError if it would overlap anything."""
@@ -133,6 +160,7 @@ class World:
                 raise ValueError(f"pose {pose} puts the robot into a wall or obstacle")
             self._pose = Pose(pose.x_mm, pose.y_mm, wrap_angle(pose.theta_rad))
             self._in_contact = False
+            self._note()
             self._cache.clear()  # a robot put down somewhere else reads its new surroundings
 
     def clearance_mm(self, point: Point) -> float:
@@ -177,6 +205,7 @@ class World:
             self._redraw_noise()
             self._wheels[0].run_speed(speeds.left, SPEED_MODE)
             self._wheels[1].run_speed(speeds.right, SPEED_MODE)
+            self._note()
 
     def set_pwm(self, left: int, right: int) -> None:
         """Open-loop PWM (``P``, ±255): approximated as speed proportional, 127 units at 255."""
@@ -186,6 +215,7 @@ class World:
             for wheel, pwm in zip(self._wheels, (left, right), strict=True):
                 pwm = max(-PWM_MAX, min(PWM_MAX, int(pwm)))
                 wheel.run_speed(pwm * PWM_FULL_SPEED / PWM_MAX, PWM_MODE)
+            self._note()
 
     def set_position_target(self, left: int, right: int) -> None:
         """Position mode (``C``): drive each counter to its target along the ``J`` profile."""
@@ -194,6 +224,7 @@ class World:
             self._redraw_noise()
             for wheel, target in zip(self._wheels, (left, right), strict=True):
                 wheel.run_to(float(target))
+            self._note()
 
     def set_profile(self, max_l: int, acc_l: int, max_r: int, acc_r: int) -> None:
         """Position-mode profile (``J``): max speed (units) and acceleration (3.125 mm/s² units).
@@ -280,14 +311,24 @@ class World:
             dl, dr = self._wheels[0].advance(dt) * fl, self._wheels[1].advance(dt) * fr
             self._move(dl, dr, dt)
             self._t = t if dt == left else self._t + dt
+            if self._history is not None:
+                p = self._pose
+                self._pose = Pose(p.x_mm, p.y_mm, wrap_angle(p.theta_rad))
+                self._note()
         p = self._pose
         self._pose = Pose(p.x_mm, p.y_mm, wrap_angle(p.theta_rad))
+
+    def _note(self) -> None:
+        """A history breakpoint here: the pose now and the speeds from now on."""
+        if self._history is not None:
+            vl, vr = self._ground_speeds()
+            self._history.add(Breakpoint(self._t, self._pose, vl, vr, self._in_contact))
 
     def _ground_factors(self) -> tuple[float, float]:
         r = self.config.robot
         return tuple(  # type: ignore[return-value]
-            r.pulse_mm * f * max(0.0, 1.0 + w.noise)
-            for w, f in zip(self._wheels, r.wheel_factor, strict=True)
+            r.pulse_mm * f * g * max(0.0, 1.0 + w.noise)
+            for w, f, g in zip(self._wheels, r.wheel_factor, self._gains, strict=True)
         )
 
     def _ground_speeds(self) -> tuple[float, float]:

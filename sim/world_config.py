@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from khepera_hil.robot import SENSOR_MAX, Point, Pose
+from sim.realism import Realism, realism_from_table
 from sim.world_geometry import Box, Circle, Obstacle, Scene, Segment
 
 __all__ = [
@@ -144,6 +145,9 @@ class WorldConfig:
     target: Point | None = None
     seed: int = 0
     sensors: SensorParams = SensorParams()
+    realism: Realism = Realism()  # noqa: RUF009 (a frozen value)
+    """The lab's imperfections (motor lag and wheel gains act in the world, the rest in the
+    rig)."""
     source: str = field(default="", compare=False)
     """Where the config came from (a file name), for messages."""
 
@@ -157,6 +161,8 @@ class WorldConfig:
         for o in self.obstacles:
             if not isinstance(o, Circle | Box | Segment):
                 raise ValueError(f"obstacles must be Circle, Box or Segment, got {o!r}")
+        if not isinstance(self.realism, Realism):
+            raise ValueError(f"realism must be a Realism, got {self.realism!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
         gap = self.scene().clearance_mm(self.start.x_mm, self.start.y_mm) - r
@@ -184,7 +190,17 @@ class WorldConfig:
 # ---- world files -----------------------------------------------------------------------------
 
 _SHAPES: dict[str, type] = {"circle": Circle, "box": Box, "segment": Segment}
-_SECTIONS = ("seed", "arena", "robot", "sensors", "start", "target", "obstacles", "lamps")
+_SECTIONS = (
+    "seed",
+    "arena",
+    "robot",
+    "sensors",
+    "start",
+    "target",
+    "obstacles",
+    "lamps",
+    "realism",
+)
 
 
 def load_world(path: str | Path | None = None) -> WorldConfig:
@@ -216,6 +232,8 @@ def _config_from(data: dict[str, Any], source: str) -> WorldConfig:
         kw["robot"] = _build(RobotParams, _table(data, "robot"), "[robot]")
     if "sensors" in data:
         kw["sensors"] = _build(SensorParams, _table(data, "sensors"), "[sensors]")
+    if "realism" in data:
+        kw["realism"] = realism_from_table(_table(data, "realism"))
     if "start" in data:
         kw["start"] = _pose(_table(data, "start"), "[start]")
     if "target" in data:

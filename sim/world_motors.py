@@ -40,6 +40,8 @@ RESET_PROFILE = (20, 64)
 """``J`` profile after reset: max speed 20 units, acceleration 64 units."""
 
 _POSITION_SUBSTEP_S = 0.005  # pose sub-step while a wheel accelerates in position mode
+_LAG_SUBSTEP_S = 0.005  # pose sub-step while a lagging motor approaches its commanded speed
+_LAG_SETTLED_PPS = 0.5  # a lagging wheel this close to its commanded speed has reached it
 
 
 Phase = tuple[float, float, float]
@@ -99,12 +101,27 @@ class Wheel:
     max_speed: int = RESET_PROFILE[0]
     accel: int = RESET_PROFILE[1]
     noise: float = 0.0
+    tau_s: float = 0.0
+    """Motor lag: in speed and PWM mode the speed approaches ``commanded_pps`` with this
+    time constant (first order), as a real motor and its speed loop do."""
+    commanded_pps: float = 0.0
 
     def run_speed(self, units: float, mode: int) -> None:
-        self.mode, self.speed_pps, self.phases = mode, units * TICKS_PER_S, []
+        self.mode, self.commanded_pps, self.phases = mode, units * TICKS_PER_S, []
+        if self.tau_s <= 0:
+            self.speed_pps = self.commanded_pps
+
+    @property
+    def lagging(self) -> bool:
+        """Still approaching the commanded speed."""
+        return (
+            not self.phases
+            and self.tau_s > 0
+            and abs(self.commanded_pps - self.speed_pps) > _LAG_SETTLED_PPS
+        )
 
     def run_to(self, target: float) -> None:
-        self.mode, self.target = POSITION_MODE, target
+        self.mode, self.target, self.commanded_pps = POSITION_MODE, target, 0.0
         self.phases = plan_profile(
             target - self.counter,
             self.speed_pps,
@@ -115,11 +132,21 @@ class Wheel:
 
     def next_change_s(self) -> float:
         """World time until this wheel's speed changes (inf when it runs steadily)."""
-        return min(self.phases[0][0], _POSITION_SUBSTEP_S) if self.phases else math.inf
+        if self.phases:
+            return min(self.phases[0][0], _POSITION_SUBSTEP_S)
+        return _LAG_SUBSTEP_S if self.lagging else math.inf
 
     def advance(self, dt: float) -> float:
         """Turn for ``dt`` seconds (no longer than :meth:`next_change_s`); the pulses counted."""
+        if not self.phases and self.lagging:
+            gap = self.speed_pps - self.commanded_pps
+            decay = math.exp(-dt / self.tau_s)
+            dp = self.commanded_pps * dt + gap * self.tau_s * (1.0 - decay)
+            self.speed_pps = self.commanded_pps + gap * decay
+            self.counter += dp
+            return dp
         if not self.phases:
+            self.speed_pps = self.commanded_pps
             dp = self.speed_pps * dt
             self.counter += dp
             return dp
