@@ -10,7 +10,7 @@ from khepera_hil.connect import emulated_rig
 from khepera_hil.robot import Pose
 from sim.camera import CameraConfig
 from sim.realism import PRESETS
-from sim.world import load_world
+from sim.world_config import load_world
 
 LAB = replace(PRESETS["lab"], estimated_intrinsics=False)
 SMALL = CameraConfig(width_px=800, height_px=450)

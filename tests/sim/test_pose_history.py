@@ -9,7 +9,8 @@ import pytest
 from khepera_hil.clock import SimClock
 from khepera_hil.robot import Pose
 from sim.realism import Realism
-from sim.world import World, WorldConfig
+from sim.world import World
+from sim.world_config import WorldConfig
 
 LAG = Realism(motor_tau_s=0.04)
 

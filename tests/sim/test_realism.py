@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from sim.realism import PRESETS, Realism, realism_from_table, realism_named
-from sim.world import load_world
+from sim.world_config import load_world
 
 
 def test_none_is_ideal_and_lab_is_what_a_lab_has():
