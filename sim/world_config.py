@@ -25,8 +25,12 @@ __all__ = [
     "load_world",
 ]
 
-DEFAULT_WORLD = Path(__file__).parent / "worlds" / "default.toml"
+WORLDS_DIR = Path(__file__).parent / "worlds"
+DEFAULT_WORLD = WORLDS_DIR / "default.toml"
 """The world file that ships with the package."""
+SHIPPED_WORLDS = ("default", "open")
+"""Worlds that ship with the package, by name: ``default`` (a lamp and four obstacles) and
+``open`` (the same arena and lamp, no obstacles)."""
 
 
 def _is_number(v: Any) -> bool:
@@ -203,9 +207,19 @@ _SECTIONS = (
 )
 
 
+def world_path(name_or_path: str | Path | None) -> Path:
+    """The file a world name (``open``) or path names; None is the shipped default."""
+    if name_or_path is None:
+        return DEFAULT_WORLD
+    if isinstance(name_or_path, str) and name_or_path in SHIPPED_WORLDS:
+        return WORLDS_DIR / f"{name_or_path}.toml"
+    return Path(name_or_path)
+
+
 def load_world(path: str | Path | None = None) -> WorldConfig:
-    """Read a world file (TOML); None reads the shipped default. ValueError says what is wrong."""
-    p = DEFAULT_WORLD if path is None else Path(path)
+    """Read a world file (TOML), or a shipped world by name (:data:`SHIPPED_WORLDS`); None
+    reads the shipped default. ValueError says what is wrong."""
+    p = world_path(path)
     try:
         data = tomllib.loads(p.read_text(encoding="utf-8"))
     except OSError as e:

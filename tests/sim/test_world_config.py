@@ -117,3 +117,18 @@ def test_bad_world_files_say_what_is_wrong(tmp_path: Path, text: str, words: lis
 def test_a_missing_world_file_is_a_value_error(tmp_path: Path):
     with pytest.raises(ValueError, match="cannot read world file"):
         load_world(tmp_path / "nope.toml")
+
+
+def test_the_open_world_is_the_default_without_obstacles():
+    from sim.world_config import SHIPPED_WORLDS, world_path
+
+    default, open_world = load_world(), load_world("open")
+    assert "open" in SHIPPED_WORLDS and world_path("open").name == "open.toml"
+    assert open_world.obstacles == () and default.obstacles
+    assert (open_world.arena_w_mm, open_world.arena_h_mm) == (
+        default.arena_w_mm,
+        default.arena_h_mm,
+    )
+    assert open_world.lamps == default.lamps and open_world.start == default.start
+    assert open_world.robot == default.robot and open_world.sensors == default.sensors
+    assert load_world("default") == load_world()
