@@ -1,8 +1,13 @@
-"""Argument types shared by the commands: each parses a string or raises an argparse error."""
+"""Argument types shared by the commands: each parses a string or raises an argparse error.
+
+Every number must be finite (``nan`` and ``inf`` are refused) and within the type's range, so
+a bad value is a usage error (exit 2, one line) before anything starts.
+"""
 
 from __future__ import annotations
 
 import argparse
+import math
 from collections.abc import Callable
 from typing import Any
 
@@ -15,6 +20,8 @@ def ranged(kind: type, ok: Callable[[Any], bool], rule: str) -> Callable[[str], 
             value = kind(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"{text!r} is not {_noun(kind)}") from None
+        if isinstance(value, float) and not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"{text!r} is not a finite number")
         if not ok(value):
             raise argparse.ArgumentTypeError(f"{value} must be {rule}")
         return value
@@ -24,7 +31,9 @@ def ranged(kind: type, ok: Callable[[Any], bool], rule: str) -> Callable[[str], 
 
 positive_int = ranged(int, lambda v: v >= 1, ">= 1")
 nonnegative_int = ranged(int, lambda v: v >= 0, ">= 0")
+seed_value = ranged(int, lambda v: v >= 0, "a seed >= 0")
 positive_float = ranged(float, lambda v: v > 0, "positive")
+nonnegative_float = ranged(float, lambda v: v >= 0, ">= 0")
 fraction = ranged(float, lambda v: 0.0 <= v < 1.0, "in [0, 1)")
 
 

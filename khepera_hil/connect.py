@@ -13,7 +13,8 @@ from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from khepera_hil.argtypes import pixel_size
+from drivers.protocol import BAUD_RATES
+from khepera_hil.argtypes import pixel_size, seed_value
 from khepera_hil.clock import SimClock, WallClock
 from khepera_hil.recording import Recorder, add_recording_args
 from khepera_hil.rig import Rig
@@ -35,7 +36,14 @@ def add_robot_args(parser: argparse.ArgumentParser, *, recording: bool = True) -
         "robot", "a real robot (--port with --camera) or the built-in emulator (--emulator)"
     )
     g.add_argument("--port", help="serial port or pyserial URL of a Khepera, e.g. /dev/ttyUSB0")
-    g.add_argument("--baud", type=int, default=9600, help="baud rate (default 9600, mode 1)")
+    g.add_argument(
+        "--baud",
+        type=int,
+        default=9600,
+        choices=BAUD_RATES,
+        metavar="BAUD",
+        help=f"baud rate, one of {', '.join(map(str, BAUD_RATES))} (default 9600, mode 1)",
+    )
     g.add_argument("--camera", help="camera: device index, video file, stream URL or image folder")
     g.add_argument("--intrinsics", type=Path, help="camera intrinsics file (calibrate intrinsics)")
     g.add_argument("--layout", type=Path, help="marker layout JSON (default: the design's)")
@@ -47,7 +55,7 @@ def add_robot_args(parser: argparse.ArgumentParser, *, recording: bool = True) -
         metavar="WORLD",
         help="use the built-in emulator, optionally with a world TOML file",
     )
-    g.add_argument("--seed", type=int, default=0, help="emulator seed (default 0)")
+    g.add_argument("--seed", type=seed_value, default=0, help="emulator seed (default 0)")
     g.add_argument(
         "--realism",
         choices=("none", "lab"),

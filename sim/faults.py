@@ -28,6 +28,8 @@ FAULT_KINDS = ("reset", "drop", "corrupt", "garbage", "merge", "late", "split")
 _TERMINATORS = (0x0A, 0x0D)
 MAX_HELD = 512
 """A merged run of replies longer than this goes out rather than waiting for more."""
+MAX_DELAY_S = 10.0
+"""Longest late or split delay: any longer is a robot that does not answer at all."""
 
 
 class FaultSpecError(ValueError):
@@ -56,10 +58,14 @@ class FaultConfig:
             if not 0.0 <= p <= 1.0:
                 raise FaultSpecError(f"fault probability {kind}={p} must be within 0..1")
         for name in ("late_s", "split_gap_s"):
-            if getattr(self, name) < 0:
-                raise FaultSpecError(f"fault parameter {name} must not be negative")
-        if self.garbage_max < 1:
-            raise FaultSpecError("fault parameter garbage_max must be at least 1")
+            value = getattr(self, name)
+            if not 0 <= value <= MAX_DELAY_S:
+                limit = f"0..{MAX_DELAY_S:g} s"
+                raise FaultSpecError(f"fault parameter {name}={value} must be within {limit}")
+        if not 1 <= self.garbage_max <= MAX_HELD:
+            raise FaultSpecError(
+                f"fault parameter garbage_max={self.garbage_max} must be within 1..{MAX_HELD}"
+            )
 
     @property
     def active(self) -> bool:

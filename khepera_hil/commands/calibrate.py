@@ -7,7 +7,13 @@ import json
 import sys
 from typing import Any
 
-from khepera_hil.argtypes import fraction, nonnegative_int, pixel_size, positive_float, positive_int
+from khepera_hil.argtypes import (
+    fraction,
+    pixel_size,
+    positive_float,
+    positive_int,
+    seed_value,
+)
 from khepera_hil.commands.markers import sheet_path
 
 COVERAGE_HELP = "the fraction of a 6x4 grid of image cells holding a board corner"
@@ -55,7 +61,7 @@ def register(subparsers: Any) -> None:
         metavar="WxH",
         help="with --emulator: the synthetic camera's resolution (1280x720)",
     )
-    intr.add_argument("--seed", type=nonnegative_int, default=0, help="with --emulator: poses")
+    intr.add_argument("--seed", type=seed_value, default=0, help="with --emulator: poses")
     intr.add_argument(
         "--min-coverage",
         type=fraction,

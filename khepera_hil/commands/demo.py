@@ -8,7 +8,7 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any
 
-from khepera_hil.argtypes import positive_int
+from khepera_hil.argtypes import positive_int, seed_value
 
 DEMO_EXAMPLES = 1000
 DEMO_PAIRS = 5
@@ -32,7 +32,7 @@ def register(subparsers: Any) -> None:
         ),
     )
     p.add_argument("--out", type=Path, help="output directory (default runs/demo-<time>/)")
-    p.add_argument("--seed", type=int, default=0, help="seed of everything (default 0)")
+    p.add_argument("--seed", type=seed_value, default=0, help="seed of everything (default 0)")
     p.add_argument(
         "--examples",
         type=positive_int,

@@ -8,9 +8,21 @@ import sys
 import threading
 
 from drivers.protocol import BAUD_RATES
+from khepera_hil.argtypes import ranged
 
 ROBOT_BAUD = 9600
 """An emulated robot is in mode 1, as a Khepera is after power-on with the factory jumpers."""
+
+MAX_TIME_SCALE = 1000.0
+"""Faster than this, one wall-clock hiccup is minutes of world time: no host keeps up."""
+
+MAX_FIRMWARE_DELAY_S = 10.0
+"""A slower robot is a robot that does not answer; the driver gives up long before."""
+
+time_scale = ranged(float, lambda v: 0 < v <= MAX_TIME_SCALE, f"in (0, {MAX_TIME_SCALE:g}]")
+firmware_delay = ranged(
+    float, lambda v: 0 <= v <= MAX_FIRMWARE_DELAY_S, f"in [0, {MAX_FIRMWARE_DELAY_S:g}] s"
+)
 
 DESCRIPTION = (
     "Start the built-in emulator on a pseudo-terminal and print its path (alone, on the first "
@@ -52,14 +64,14 @@ def register(subparsers) -> None:
     )
     p.add_argument(
         "--time-scale",
-        type=float,
+        type=time_scale,
         default=1.0,
         metavar="K",
         help="world time runs K times faster than wall time (default 1)",
     )
     p.add_argument(
         "--firmware-delay",
-        type=float,
+        type=firmware_delay,
         default=0.0,
         metavar="S",
         help="seconds the robot takes before answering (default 0)",
@@ -126,10 +138,6 @@ def _checked(args: argparse.Namespace):
     from sim.world_config import load_world
 
     parser: argparse.ArgumentParser = args.parser
-    if args.time_scale <= 0:
-        parser.error(f"--time-scale must be positive, got {args.time_scale}")
-    if args.firmware_delay < 0:
-        parser.error(f"--firmware-delay must not be negative, got {args.firmware_delay}")
     if args.camera_port is not None and not 0 <= args.camera_port <= 65535:
         parser.error(f"--camera-port must be 0..65535, got {args.camera_port}")
     if args.camera_intrinsics is not None:

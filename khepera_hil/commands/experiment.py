@@ -8,7 +8,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from khepera_hil.argtypes import nonnegative_int, pixel_size, positive_float, positive_int
+from khepera_hil.argtypes import pixel_size, positive_float, positive_int, seed_value
 
 FIGURES = ("fig6", "fig4", "fig7")
 
@@ -38,7 +38,7 @@ def register(subparsers: Any) -> None:
         help="examples to collect before training (1000)",
     )
     p.add_argument("--model", help="use this trained map instead of collecting (fig4, fig7)")
-    p.add_argument("--seed", type=nonnegative_int, default=0, help="seed of everything (0)")
+    p.add_argument("--seed", type=seed_value, default=0, help="seed of everything (0)")
     p.add_argument(
         "--camera-size",
         type=pixel_size,

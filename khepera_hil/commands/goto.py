@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 from typing import Any
 
 from khepera_hil.argtypes import nonnegative_int, positive_float
@@ -86,9 +87,9 @@ def point_arg(text: str):
     try:
         x, y = (float(v) for v in text.split(","))
     except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"target {text!r} must be X,Y in mm, like 650,400"
-        ) from None
+        x = y = math.nan
+    if not (math.isfinite(x) and math.isfinite(y)):
+        raise argparse.ArgumentTypeError(f"target {text!r} must be X,Y in mm, like 650,400")
     return Point(x, y)
 
 

@@ -6,7 +6,7 @@ import argparse
 import sys
 from typing import Any
 
-from khepera_hil.argtypes import fraction, positive_int
+from khepera_hil.argtypes import fraction, positive_int, seed_value
 
 DEFAULT_GRID = "6x6"
 
@@ -26,7 +26,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--out", required=True, help="model file to write (.npz)")
     p.add_argument("--grid", default=DEFAULT_GRID, type=parse_grid, help="ROWSxCOLS (6x6)")
     p.add_argument("--steps", type=positive_int, default=None, help="training steps (15 passes)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (0)")
+    p.add_argument("--seed", type=seed_value, default=0, help="random seed (0)")
     p.add_argument("--init", choices=("random", "grid"), default="random", help="initialisation")
     p.add_argument(
         "--holdout",

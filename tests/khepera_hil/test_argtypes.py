@@ -7,7 +7,15 @@ import re
 
 import pytest
 
-from khepera_hil.argtypes import fraction, nonnegative_int, pixel_size, positive_float, positive_int
+from khepera_hil.argtypes import (
+    fraction,
+    nonnegative_float,
+    nonnegative_int,
+    pixel_size,
+    positive_float,
+    positive_int,
+    seed_value,
+)
 
 
 @pytest.mark.parametrize(
@@ -17,6 +25,8 @@ from khepera_hil.argtypes import fraction, nonnegative_int, pixel_size, positive
         (nonnegative_int, "0", 0),
         (positive_float, "0.5", 0.5),
         (fraction, "0.1", 0.1),
+        (nonnegative_float, "0", 0.0),
+        (seed_value, "0", 0),
         (pixel_size, "640X480", (640, 480)),
     ],
 )
@@ -35,6 +45,12 @@ def test_good_values_parse(parse, text, value):
         (fraction, "1", "in [0, 1)"),
         (pixel_size, "10x10", "at least 16x16"),
         (pixel_size, "1280*720", "WIDTHxHEIGHT"),
+        (positive_float, "inf", "'inf' is not a finite number"),
+        (positive_float, "nan", "'nan' is not a finite number"),
+        (nonnegative_float, "-inf", "not a finite number"),
+        (nonnegative_float, "-0.5", ">= 0"),
+        (fraction, "nan", "not a finite number"),
+        (seed_value, "-1", "-1 must be a seed >= 0"),
     ],
 )
 def test_bad_values_name_the_rule(parse, text, message):

@@ -87,3 +87,26 @@ def test_sigterm_on_an_emulator_run_stops_the_motors_and_ends_the_recording(tmp_
     assert recording.complete  # closed by its writer, not cut short
     assert recording.series["serial/log"].column("command")[-1] == "D,0,0"
     assert csv.read_text().endswith("\n")  # no half-written row
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["goto", "--emulator", "--target", "nan,100"], "must be X,Y in mm"),
+        (["goto", "--emulator", "--target", "1,2", "--dt", "inf"], "'inf' is not a finite"),
+        (["goto", "--emulator", "--target", "1,2", "--seed", "-1"], "must be a seed >= 0"),
+        (["collect", "--emulator", "--out", "x.csv", "--dt", "inf"], "'inf' is not a finite"),
+        (["collect", "--emulator", "--out", "x.csv", "--dt", "nan"], "'nan' is not a finite"),
+        (["follow-light", "--emulator", "--duration", "inf"], "'inf' is not a finite"),
+        (["train", "d.csv", "--out", "m.npz", "--seed", "-1"], "must be a seed >= 0"),
+        (["experiment", "fig6", "--out", "x", "--seed", "-2"], "must be a seed >= 0"),
+        (["goto", "--port", "p", "--camera", "0", "--target", "1,2", "--baud", "1234"], "1234"),
+    ],
+)
+def test_a_bad_option_value_is_a_one_line_usage_error(argv, message, capsys, tmp_path):
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert e.value.code == 2
+    assert err[-1].startswith(f"khepera-hil {argv[0]}: error: ") and message in err[-1]
+    assert not any("Traceback" in line for line in err)

@@ -25,13 +25,16 @@ def _parse(*argv: str) -> argparse.Namespace:
         (("--port", "/dev/ttyUSB0"), "--port needs --camera"),
         (("--emulator", "--camera-size", "big"), "WIDTHxHEIGHT"),
         (("--emulator", "--arena", "1000by750"), "WIDTHxHEIGHT"),
+        (("--emulator", "--seed", "-1"), "argument --seed: -1 must be a seed >= 0"),
+        (("--port", "/dev/ttyUSB0", "--baud", "1234"), "invalid choice: 1234"),
     ],
 )
 def test_bad_robot_options_are_refused(argv, message, capsys):
     with pytest.raises(SystemExit) as e:
         _parse(*argv)
     assert e.value.code == 2
-    assert message in capsys.readouterr().err
+    err = capsys.readouterr().err.strip().splitlines()
+    assert message in err[-1] and not any("Traceback" in line for line in err)
 
 
 def test_emulator_option_opens_a_recorded_pty_robot(tmp_path):

@@ -205,6 +205,27 @@ def test_emulate_rejects_bad_arguments(args, word):
     assert done.returncode == 2 and word in done.stderr and done.stdout == ""
 
 
+@pytest.mark.parametrize(
+    ("args", "word"),
+    [
+        (["--time-scale", "nan"], "'nan' is not a finite number"),
+        (["--time-scale", "inf"], "'inf' is not a finite number"),
+        (["--time-scale", "1e6"], "in (0, 1000]"),
+        (["--firmware-delay", "inf"], "'inf' is not a finite number"),
+        (["--firmware-delay", "60"], "in [0, 10] s"),
+        (["--fault", "late=0.1,late_s=inf"], "late_s=inf must be within 0..10 s"),
+        (["--fault", "garbage=0.1,garbage_max=1000000000"], "garbage_max"),
+    ],
+)
+def test_emulate_refuses_values_that_start_a_robot_that_never_answers(args, word, capsys):
+    from khepera_hil.cli import main
+
+    with pytest.raises(SystemExit) as done:
+        main(["emulate", *args])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert done.value.code == 2 and word in err[-1]
+
+
 # --- through the driver ---
 
 

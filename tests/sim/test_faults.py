@@ -33,7 +33,8 @@ def test_parse_a_full_spec():
 @pytest.mark.parametrize(
     ("spec", "word"),
     [("drop", "NAME=VALUE"), ("lose=0.1", "lose"), ("drop=lots", "lots"), ("drop=1.5", "drop"),
-     ("late_s=-1", "late_s"), ("seed=0.5", "seed")],
+     ("late_s=-1", "late_s"), ("seed=0.5", "seed"), ("late_s=inf", "0..10 s"),
+     ("split_gap_s=nan", "split_gap_s"), ("garbage_max=1000000000", "1..512")],
 )  # fmt: skip
 def test_bad_specs_name_what_is_wrong(spec, word):
     with pytest.raises(FaultSpecError, match=word):
