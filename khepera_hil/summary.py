@@ -13,16 +13,10 @@ import math
 from collections import Counter
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
-from khepera_hil.stats import (
-    bootstrap_interval,
-    compare_paired,
-    paired_difference_interval,
-    wilson_interval,
-)
+from khepera_hil.stats import bootstrap_interval, compare_paired, wilson_interval
 from khepera_hil.trials import Trial
 
 SUCCESS_MM = 15.0
@@ -51,27 +45,84 @@ COMPARISONS: tuple[Comparison, ...] = (
 )
 
 
-def _rounded(x: float, digits: int = 4) -> float | None:
-    return None if math.isnan(x) else round(float(x), digits)
+def _rounded(x: float | None, digits: int = 4) -> float | None:
+    return None if x is None or math.isnan(x) else round(float(x), digits)
 
 
 def _interval(ci: tuple[float, float]) -> list[float | None]:
     return [_rounded(ci[0]), _rounded(ci[1])]
 
 
-def point_metrics(trials: Sequence[Trial]) -> dict[str, Any]:
+@dataclass(frozen=True)
+class SeedStats:
+    """The Figure 6 numbers of one condition on one seed (no intervals)."""
+
+    success_15mm: float
+    success_30mm: float
+    median_steps: float | None
+    """Over the successful runs (None when there is none); likewise ``path_ratio``."""
+    path_ratio: float | None
+    median_error_mm: float
+    p90_error_mm: float
+    n: int
+
+
+@dataclass(frozen=True)
+class ConditionStats(SeedStats):
+    """One condition pooled over every seed, with 95 % intervals, failures and per seed."""
+
+    success_15mm_ci95: list[float | None]
+    """Wilson interval of the pooled share; likewise ``success_30mm_ci95``."""
+    success_30mm_ci95: list[float | None]
+    median_steps_ci95: list[float | None]
+    """Percentile bootstrap over the successful runs; likewise ``path_ratio_ci95``."""
+    path_ratio_ci95: list[float | None]
+    failures: dict[str, int]
+    """Runs not within 15 mm by why they stopped (``arrived_off_target``: believed arrived)."""
+    mean_fixes: float
+    adaptations: int
+    online_examples: int
+    orbit_escapes: int
+    per_seed: dict[str, SeedStats]
+
+
+@dataclass(frozen=True)
+class PairedStats:
+    """Condition ``a`` against ``b`` over the pairs both drove (same seed, value and pair)."""
+
+    a: str
+    b: str
+    question: str
+    pairs: int
+    success_radius_mm: float
+    success_a: float | None
+    success_b: float | None
+    success_difference: float | None
+    success_difference_ci95: list[float | None]
+    """Paired bootstrap of share(a) - share(b)."""
+    only_a: int
+    only_b: int
+    mcnemar_p: float | None
+    """Exact McNemar test on the discordant pairs (``only_a`` against ``only_b``)."""
+    both_succeeded: int
+    path_ratio_median_difference: float | None
+    path_ratio_median_difference_ci95: list[float | None]
+    """Paired bootstrap of the median path-ratio difference where both succeeded."""
+
+
+def seed_stats(trials: Sequence[Trial]) -> SeedStats:
     """The Figure 6 numbers of some trials (no intervals): what each seed reports."""
     err = np.array([t.error_mm for t in trials])
     good = [t for t in trials if t.within(SUCCESS_MM)]
-    return {
-        "success_15mm": float(np.mean(err < SUCCESS_MM)),
-        "success_30mm": float(np.mean(err < NEAR_MM)),
-        "median_steps": float(np.median([t.steps for t in good])) if good else None,
-        "path_ratio": float(np.median([t.path_ratio for t in good])) if good else None,
-        "median_error_mm": float(np.median(err)),
-        "p90_error_mm": float(np.percentile(err, 90)),
-        "n": len(trials),
-    }
+    return SeedStats(
+        success_15mm=float(np.mean(err < SUCCESS_MM)),
+        success_30mm=float(np.mean(err < NEAR_MM)),
+        median_steps=float(np.median([t.steps for t in good])) if good else None,
+        path_ratio=float(np.median([t.path_ratio for t in good])) if good else None,
+        median_error_mm=float(np.median(err)),
+        p90_error_mm=float(np.percentile(err, 90)),
+        n=len(trials),
+    )
 
 
 def failure_reason(trial: Trial) -> str | None:
@@ -81,11 +132,10 @@ def failure_reason(trial: Trial) -> str | None:
     return ARRIVED_OFF if trial.reason == "arrived" else trial.reason
 
 
-def condition_summary(trials: Sequence[Trial]) -> dict[str, Any]:
+def condition_summary(trials: Sequence[Trial]) -> ConditionStats:
     """One condition over every seed: pooled figures with 95 % intervals, per seed, failures."""
     if not trials:
         raise ValueError("a condition summary needs at least one trial")
-    pooled = point_metrics(trials)
     n = len(trials)
     good = [t for t in trials if t.within(SUCCESS_MM)]
     hits15 = sum(t.within(SUCCESS_MM) for t in trials)
@@ -94,54 +144,58 @@ def condition_summary(trials: Sequence[Trial]) -> dict[str, Any]:
     for t in trials:
         by_seed.setdefault(t.seed, []).append(t)
     failures = Counter(r for t in trials if (r := failure_reason(t)) is not None)
-    return {
-        **pooled,
-        "success_15mm_ci95": _interval(wilson_interval(hits15, n)),
-        "success_30mm_ci95": _interval(wilson_interval(hits30, n)),
-        "median_steps_ci95": _interval(bootstrap_interval([t.steps for t in good])),
-        "path_ratio_ci95": _interval(bootstrap_interval([t.path_ratio for t in good])),
-        "failures": dict(sorted(failures.items())),
-        "mean_fixes": float(np.mean([t.fixes for t in trials])),
-        "adaptations": int(sum(t.adaptations for t in trials)),
-        "online_examples": int(sum(t.online_examples for t in trials)),
-        "orbit_escapes": int(sum(t.orbit_escapes for t in trials)),
-        "per_seed": {str(s): point_metrics(ts) for s, ts in sorted(by_seed.items())},
-    }
+    return ConditionStats(
+        **vars(seed_stats(trials)),
+        success_15mm_ci95=_interval(wilson_interval(hits15, n)),
+        success_30mm_ci95=_interval(wilson_interval(hits30, n)),
+        median_steps_ci95=_interval(bootstrap_interval([t.steps for t in good])),
+        path_ratio_ci95=_interval(bootstrap_interval([t.path_ratio for t in good])),
+        failures=dict(sorted(failures.items())),
+        mean_fixes=float(np.mean([t.fixes for t in trials])),
+        adaptations=int(sum(t.adaptations for t in trials)),
+        online_examples=int(sum(t.online_examples for t in trials)),
+        orbit_escapes=int(sum(t.orbit_escapes for t in trials)),
+        per_seed={str(s): seed_stats(ts) for s, ts in sorted(by_seed.items())},
+    )
 
 
-def compare(a: Sequence[Trial], b: Sequence[Trial], c: Comparison) -> dict[str, Any]:
+def compare(a: Sequence[Trial], b: Sequence[Trial], c: Comparison) -> PairedStats:
     """A paired comparison of two conditions over the (seed, value, pair) both drove."""
-    key = lambda t: (t.seed, t.value, t.pair)  # noqa: E731
-    b_by = {key(t): t for t in b}
-    pairs = [(t, b_by[key(t)]) for t in a if key(t) in b_by]
+    b_by = {(t.seed, t.value, t.pair): t for t in b}
+    pairs = [(t, b_by[k]) for t in a if (k := (t.seed, t.value, t.pair)) in b_by]
     if not pairs:
         raise ValueError(f"{c.a} and {c.b} share no pairs to compare")
     success = compare_paired(
         [x.within(c.radius_mm) for x, _ in pairs], [y.within(c.radius_mm) for _, y in pairs]
     )
     both = [(x, y) for x, y in pairs if x.within(c.radius_mm) and y.within(c.radius_mm)]
-    ratio_diff = paired_difference_interval(
-        [x.path_ratio for x, _ in both], [y.path_ratio for _, y in both], np.median
+    diffs = [x.path_ratio - y.path_ratio for x, y in both]
+    return PairedStats(
+        a=c.a,
+        b=c.b,
+        question=c.question,
+        pairs=success.n,
+        success_radius_mm=c.radius_mm,
+        success_a=_rounded(success.share_a),
+        success_b=_rounded(success.share_b),
+        success_difference=_rounded(success.difference),
+        success_difference_ci95=_interval(success.difference_ci95),
+        only_a=success.only_a,
+        only_b=success.only_b,
+        mcnemar_p=_rounded(success.p_value, 6),
+        both_succeeded=len(both),
+        path_ratio_median_difference=_rounded(float(np.median(diffs)) if diffs else None),
+        path_ratio_median_difference_ci95=_interval(bootstrap_interval(diffs, np.median)),
     )
-    return {
-        "a": c.a,
-        "b": c.b,
-        "question": c.question,
-        "pairs": success.n,
-        "success_radius_mm": c.radius_mm,
-        "success_a": _rounded(success.share_a),
-        "success_b": _rounded(success.share_b),
-        "success_difference": _rounded(success.difference),
-        "success_difference_ci95": _interval(success.difference_ci95),
-        "only_a": success.only_a,
-        "only_b": success.only_b,
-        "mcnemar_p": _rounded(success.p_value, 6),
-        "both_succeeded": len(both),
-        "path_ratio_median_difference": _rounded(
-            float(np.median([x.path_ratio - y.path_ratio for x, y in both])) if both else math.nan
-        ),
-        "path_ratio_median_difference_ci95": _interval(ratio_diff),
-    }
+
+
+@dataclass(frozen=True)
+class Summary:
+    """Every condition, baseline and paired comparison of one set of trials."""
+
+    conditions: dict[str, ConditionStats]
+    baselines: dict[str, ConditionStats]
+    comparisons: list[PairedStats]
 
 
 def summarise(
@@ -149,15 +203,13 @@ def summarise(
     conditions: Sequence[str],
     baselines: Sequence[str],
     comparisons: Sequence[Comparison] = COMPARISONS,
-) -> dict[str, Any]:
-    """conditions, baselines and comparisons for one set of trials (one swept value)."""
+) -> Summary:
+    """Conditions, baselines and comparisons for one set of trials (one swept value)."""
     by: dict[str, list[Trial]] = {}
     for t in trials:
         by.setdefault(t.condition, []).append(t)
-    return {
-        "conditions": {n: condition_summary(by[n]) for n in conditions if n in by},
-        "baselines": {n: condition_summary(by[n]) for n in baselines if n in by},
-        "comparisons": [
-            compare(by[c.a], by[c.b], c) for c in comparisons if {c.a, c.b} <= by.keys()
-        ],
-    }
+    return Summary(
+        conditions={n: condition_summary(by[n]) for n in conditions if n in by},
+        baselines={n: condition_summary(by[n]) for n in baselines if n in by},
+        comparisons=[compare(by[c.a], by[c.b], c) for c in comparisons if {c.a, c.b} <= by.keys()],
+    )

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from khepera_hil.summary import NEAR_MM, SUCCESS_MM
+from khepera_hil.summary import NEAR_MM, SUCCESS_MM, ConditionStats, Summary
 from khepera_hil.trials import Trial
 
 
@@ -26,30 +26,33 @@ def _pyplot():
     return plt
 
 
-def _bar(summary: Mapping[str, Any], key: str) -> tuple[float, float, float]:
-    """(value, minus, plus) of a share and its interval, for an error bar."""
-    value = summary[key]
-    low, high = summary[f"{key}_ci95"]
+def _bar(stats: ConditionStats, near: bool = False) -> tuple[float, float, float]:
+    """(value, minus, plus) of the share within 15 mm (30 mm if ``near``), for an error bar."""
+    if near:
+        value, (low, high) = stats.success_30mm, stats.success_30mm_ci95
+    else:
+        value, (low, high) = stats.success_15mm, stats.success_15mm_ci95
+    low, high = (value if low is None else low), (value if high is None else high)
     return value, value - low, high - value
 
 
-def plot_success(groups: Mapping[str, Mapping[str, Any]], path: Path, *, title: str = "") -> Path:
+def plot_success(groups: Mapping[str, ConditionStats], path: Path, *, title: str = "") -> Path:
     """Success within 15 mm (filled) and 30 mm (hollow) per condition, 95 % Wilson bars."""
     plt = _pyplot()
     names = list(groups)
     y = np.arange(len(names))
     fig, ax = plt.subplots(figsize=(7.5, 0.42 * len(names) + 1.6))
-    for offset, key, style in (
-        (-0.14, "success_15mm", {"fmt": "o", "color": "C0"}),
-        (0.14, "success_30mm", {"fmt": "o", "mfc": "white", "color": "C1"}),
+    for offset, near, style in (
+        (-0.14, False, {"fmt": "o", "color": "C0"}),
+        (0.14, True, {"fmt": "o", "mfc": "white", "color": "C1"}),
     ):
-        bars = np.array([_bar(groups[n], key) for n in names])
+        bars = np.array([_bar(groups[n], near) for n in names])
         ax.errorbar(
             bars[:, 0],
             y + offset,
             xerr=bars[:, 1:].T,
             capsize=3,
-            label=f"within {key[8:10]} mm (95 % CI)",
+            label=f"within {NEAR_MM if near else SUCCESS_MM:g} mm (95 % CI)",
             **style,
         )
     ax.set_yticks(y, names, fontsize=8)
@@ -90,7 +93,7 @@ def plot_error_vs_distance(
 
 
 def plot_learning_curve(
-    by_value: Mapping[str, Mapping[str, Any]],
+    by_value: Mapping[str, Summary],
     name: str,
     meaning: str,
     path: Path,
@@ -102,13 +105,11 @@ def plot_learning_curve(
     labels = list(by_value)
     x = np.array([float(v) for v in labels])
     fig, ax = plt.subplots(figsize=(7.0, 4.2))
-    first = by_value[labels[0]]
-    names = [*first["conditions"], *first["baselines"]]
-    for i, cond in enumerate(names):
-        groups = [{**v["conditions"], **v["baselines"]} for v in by_value.values()]
+    groups = [{**v.conditions, **v.baselines} for v in by_value.values()]
+    for i, cond in enumerate(groups[0]):
         if not all(cond in g for g in groups):
             continue
-        bars = np.array([_bar(g[cond], "success_15mm") for g in groups])
+        bars = np.array([_bar(g[cond]) for g in groups])
         ax.errorbar(
             x, bars[:, 0], yerr=bars[:, 1:].T, fmt="o-", capsize=3, color=f"C{i % 10}", label=cond
         )

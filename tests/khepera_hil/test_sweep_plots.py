@@ -48,7 +48,7 @@ def blue_share(path) -> float:
 def test_success_plot_draws_every_condition_with_interval_bars(tmp_path):
     rows = trials("camera", 0.95) + trials("blind", 0.4) + trials("analytic", 0.9)
     s = summarise(rows, ["camera", "blind"], ["analytic"])
-    path = plot_success({**s["conditions"], **s["baselines"]}, tmp_path / "s.png")
+    path = plot_success({**s.conditions, **s.baselines}, tmp_path / "s.png")
     assert Image.open(path).size[0] > 600 and blue_share(path) > 0.0005
 
 
