@@ -87,7 +87,7 @@ def check_robot_args(parser: argparse.ArgumentParser, args: argparse.Namespace) 
         parser.error("--realism is for the emulator; a real robot brings its own")
     if args.port and not args.camera:
         parser.error("--port needs --camera SRC (the overhead camera)")
-    if args.arena:
+    if args.arena or args.layout:
         try:
             _layout(args)
         except ValueError as e:

@@ -8,16 +8,24 @@ the floor, top edge forward); id 1 the target on the floor; ids 10-13 at the are
 from __future__ import annotations
 
 import json
+import math
 import re
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from khepera_hil.robot import Point
 
 if TYPE_CHECKING:
     import cv2
     import numpy as np
+
+MAX_ARENA_MM = 10_000.0
+"""Longest arena side (10 m): far beyond any Khepera arena, small enough to render and search."""
+
+MAX_MARKER_SIDE_MM = 1000.0
+MAX_ROBOT_HEIGHT_MM = 500.0
+"""Highest robot marker plane above the floor: a mast, not a camera-height mistake."""
 
 
 @dataclass(frozen=True)
@@ -35,6 +43,32 @@ class MarkerLayout:
     arena_w_mm: float = 1000.0
     arena_h_mm: float = 750.0
     extra: dict = field(default_factory=dict, compare=False, repr=False)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.dictionary, str):
+            raise ValueError(
+                f"dictionary must be a name like 'DICT_4X4_50', got {self.dictionary!r}"
+            )
+        corners = self.corner_ids
+        if not isinstance(corners, list | tuple) or len(corners) != 4:
+            raise ValueError(f"corner_ids must be a list of 4 marker ids, got {corners!r}")
+        object.__setattr__(self, "corner_ids", tuple(corners))
+        top = _id_count(self.dictionary) - 1
+        for name, value in (("robot_id", self.robot_id), ("target_id", self.target_id)):
+            _whole(name, value, top, self.dictionary)
+        for value in self.corner_ids:
+            _whole("corner_ids", value, top, self.dictionary)
+        ids = (self.robot_id, self.target_id, *self.corner_ids)
+        if len(set(ids)) != len(ids):
+            raise ValueError(
+                f"robot_id {self.robot_id}, target_id {self.target_id} and corner_ids "
+                f"{list(self.corner_ids)} must all be different markers"
+            )
+        for name in ("robot_side_mm", "target_side_mm", "corner_side_mm"):
+            _length(name, getattr(self, name), MAX_MARKER_SIDE_MM)
+        _length("robot_height_mm", self.robot_height_mm, MAX_ROBOT_HEIGHT_MM, zero_ok=True)
+        for name in ("arena_w_mm", "arena_h_mm"):
+            _length(name, getattr(self, name), MAX_ARENA_MM)
 
     def corner_positions(self) -> dict[int, Point]:
         """Floor position of each corner marker's centre, by id."""
@@ -60,18 +94,24 @@ class MarkerLayout:
 
     @classmethod
     def load(cls, path: str | Path) -> MarkerLayout:
-        """Read a layout from a JSON file; keys not given keep their defaults."""
+        """Read a layout from a JSON file; keys not given keep their defaults.
+
+        ValueError names the file, the key and its allowed range.
+        """
         try:
             data = json.loads(Path(path).read_text())
-        except (OSError, json.JSONDecodeError) as e:
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
             raise ValueError(f"cannot read marker layout {path}: {e}") from e
+        if not isinstance(data, dict):
+            raise ValueError(f"marker layout {path}: must be a JSON object of keys, got {data!r}")
         known = {f for f in cls.__dataclass_fields__ if f != "extra"}
         unknown = set(data) - known
         if unknown:
             raise ValueError(f"marker layout {path}: unknown keys {sorted(unknown)}")
-        if "corner_ids" in data:
-            data["corner_ids"] = tuple(data["corner_ids"])
-        return cls(**data)
+        try:
+            return cls(**data)
+        except ValueError as e:
+            raise ValueError(f"marker layout {path}: {e}") from None
 
 
 def parse_arena(spec: str) -> tuple[float, float]:
@@ -80,9 +120,28 @@ def parse_arena(spec: str) -> tuple[float, float]:
     if not m:
         raise ValueError(f"arena must be WIDTHxHEIGHT in millimetres, like 1000x750; got {spec!r}")
     w, h = float(m.group(1)), float(m.group(2))
-    if w <= 0 or h <= 0:
-        raise ValueError(f"arena sides must be positive, got {spec!r}")
+    if not (0 < w <= MAX_ARENA_MM and 0 < h <= MAX_ARENA_MM):
+        raise ValueError(f"arena sides must be within 0..{MAX_ARENA_MM:g} mm, got {spec!r}")
     return w, h
+
+
+def _id_count(dictionary: str) -> int:
+    """How many markers a ``DICT_<n>X<n>_<count>`` dictionary holds (1024 for other names)."""
+    m = re.fullmatch(r"DICT_\d+X\d+_(\d+)", dictionary)
+    return int(m.group(1)) if m else 1024
+
+
+def _whole(name: str, value: Any, top: int, dictionary: str) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= top:
+        raise ValueError(f"{name}: {value!r} is not a marker id of {dictionary} (0..{top})")
+
+
+def _length(name: str, value: Any, top: float, *, zero_ok: bool = False) -> None:
+    number = not isinstance(value, bool) and isinstance(value, int | float)
+    low_ok = number and (value >= 0 if zero_ok else value > 0)
+    if not (number and math.isfinite(value) and low_ok and value <= top):
+        low = "0 <=" if zero_ok else "0 <"
+        raise ValueError(f"{name} must be a number of mm, {low} {name} <= {top:g}, got {value!r}")
 
 
 def aruco_dictionary(layout: MarkerLayout) -> cv2.aruco.Dictionary:

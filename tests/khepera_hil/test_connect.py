@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 import pytest
 
@@ -27,9 +28,13 @@ def _parse(*argv: str) -> argparse.Namespace:
         (("--emulator", "--arena", "1000by750"), "WIDTHxHEIGHT"),
         (("--emulator", "--seed", "-1"), "argument --seed: -1 must be a seed >= 0"),
         (("--port", "/dev/ttyUSB0", "--baud", "1234"), "invalid choice: 1234"),
+        (("--emulator", "--layout", "bad-layout.json"), "bad-layout.json: robot_id 10"),
     ],
 )
-def test_bad_robot_options_are_refused(argv, message, capsys):
+def test_bad_robot_options_are_refused(argv, message, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    if "--layout" in argv:
+        Path(argv[-1]).write_text('{"robot_id": 10}')
     with pytest.raises(SystemExit) as e:
         _parse(*argv)
     assert e.value.code == 2
