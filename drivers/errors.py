@@ -11,10 +11,15 @@ from khepera_hil.robot import LinkError
 
 
 class KheperaError(LinkError):
-    """Base of every driver error; ``command`` is the command line, ``raw`` the last bytes seen."""
+    """Base of every driver error; ``command`` is the command line, ``raw`` the last bytes seen.
+
+    ``message`` is the text without the raw bytes, for wrapping in another message (the raw
+    bytes are then given once, as ``raw``).
+    """
 
     def __init__(self, message: str, raw: bytes = b"", command: str = "") -> None:
         Exception.__init__(self, f"{message} (raw: {raw!r})" if raw else message)
+        self.message = message
         self.raw = raw
         self.command = command
 

@@ -195,10 +195,12 @@ class Khepera:
                 raise
             except KheperaError as e:
                 raise type(e)(
-                    f"no Khepera I/II answering on {self.port_name} at {self.baudrate} baud: {e}. "
+                    f"no Khepera I/II answering on {self.port_name} at {self.baudrate} baud: "
+                    f"{e.message}. "
                     "Check the cable and that the baud rate matches the robot's running mode "
                     "(mode 1 = 9600, 2 = 19200, 3 = 38400)",
-                    command=e.command,
+                    e.raw,
+                    e.command,
                 ) from e
             finally:
                 self._connecting = False
@@ -421,13 +423,13 @@ class Khepera:
         try:
             values = protocol.decode_reply(raw, letter)
         except protocol.UnsupportedDialect as e:
-            raise _Failed(WrongRobot, str(e), raw) from None
+            raise _Failed(WrongRobot, e.message, raw) from None
         except protocol.UnexpectedReply:
             raise _Failed(BadReply, f"reply of another command: {text!r}", raw) from None
         except protocol.ErrorReply:
             raise _Failed(CommandRefused, f"robot refused: {text!r}", raw) from None
         except protocol.ProtocolError as e:
-            raise _Failed(BadReply, f"garbage reply: {e}", raw) from None
+            raise _Failed(BadReply, f"garbage reply: {e.message}", raw) from None
         if self._reader().pending.strip(b"\r\n"):
             extra = self._reader().pending
             raise _Failed(BadReply, "unexpected data after the reply (line out of step)", extra)
@@ -441,7 +443,7 @@ class Khepera:
             raise
         except BadReply as e:
             raise WrongRobot(
-                f"{self.port_name} answers B but not N like a Khepera I/II: {e}", e.raw
+                f"{self.port_name} answers B but not N like a Khepera I/II: {e.message}", e.raw
             ) from e
 
     # --- line discipline ---

@@ -44,6 +44,7 @@ class ProtocolError(Exception):
 
     def __init__(self, message: str, raw: bytes = b"") -> None:
         super().__init__(f"{message} (raw: {raw!r})" if raw else message)
+        self.message = message
         self.raw = raw
 
 

@@ -541,3 +541,24 @@ def test_replies_with_any_line_ending_are_accepted(ending):
 def test_an_emulator_url_from_another_process_says_where_to_look():
     with pytest.raises(PortError, match="khepera-hil emulate"):
         Khepera("emulator://nobody-registered-this", stop_on_exit=False).connect()
+
+
+def test_an_error_names_the_raw_bytes_once():
+    k = fast(ScriptedPort(Script(E=[b"e,x,2\r\n"] * 5)), retries=1, stop_on_exit=False)
+    with pytest.raises(BadReply) as info:
+        k.read_speed()
+    assert str(info.value).count("(raw:") == 1 and "e,x,2" in str(info.value)
+    half_k3 = Script(N=[b"n,1,2\r\n"] * 5)
+    with pytest.raises(WrongRobot) as info, fast(ScriptedPort(half_k3), retries=0):
+        pass
+    assert str(info.value).count("(raw:") == 1
+
+
+def test_a_failed_connect_names_the_raw_bytes_once():
+    port = ScriptedPort(Script(B=[b"b,x\r\n"] * 5))
+    with (
+        pytest.raises(BadReply, match="running mode") as info,
+        fast(port, retries=0, stop_on_exit=False),
+    ):
+        pass
+    assert str(info.value).count("(raw:") == 1 and info.value.raw == b"b,x"
