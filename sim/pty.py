@@ -8,13 +8,15 @@ have arrived, and its reply bytes leave no faster than the line allows (wall tim
 With ``robot_baud`` set (the robot's running mode), the transport reads the line settings the
 host gave the pty (termios, shared by both ends) on every chunk: a host at another rate gets
 garbage back and the robot hears no command, as on a real serial line at the wrong speed.
+
+The robot's bytes form one first-in first-out queue, as on a wire: a chunk due later (a ``late``
+or ``split`` fault) holds back every chunk behind it, and nothing overtakes it.
 """
 
 from __future__ import annotations
 
+import collections
 import errno
-import heapq
-import itertools
 import logging
 import os
 import select
@@ -56,8 +58,8 @@ class PtyTransport:
         os.set_blocking(self._master, False)
         self.path = os.ttyname(self._slave)
         self._stop = threading.Event()
-        self._queue: list[tuple[float, int, bytes]] = []
-        self._seq = itertools.count()
+        self._queue: collections.deque[tuple[float, bytes]] = collections.deque()
+        self._last_due = 0.0
         self._wake = threading.Condition()
         self._in_free = 0.0
         self._out_free = 0.0
@@ -132,17 +134,19 @@ class PtyTransport:
         """A host at the wrong rate: its bytes are noise to the robot, the reply noise to it."""
         ends = sum(b in _LINE_END for b in data)
         if ends:
-            noise = _garbled(_MISHEARD * ends)
-            with self._wake:
-                heapq.heappush(self._queue, (t_read, next(self._seq), noise))
-                self._wake.notify()
+            self._enqueue([(t_read, _garbled(_MISHEARD * ends))])
 
     def _schedule(self, chunks, t_ready: float) -> None:
-        if not chunks:
+        self._enqueue([(t_ready + c.delay_s, c.data) for c in chunks])
+
+    def _enqueue(self, items: list[tuple[float, bytes]]) -> None:
+        """Queue (due time, bytes) behind everything queued: none is due before the one ahead."""
+        if not items:
             return
         with self._wake:
-            for c in chunks:
-                heapq.heappush(self._queue, (t_ready + c.delay_s, next(self._seq), c.data))
+            for due, data in items:
+                self._last_due = max(self._last_due, due)
+                self._queue.append((self._last_due, data))
             self._wake.notify()
 
     # --- robot -> host ---
@@ -163,8 +167,7 @@ class PtyTransport:
             if wait > 0:
                 self._wake.wait(min(wait, _POLL_S))
                 return None
-            due, _, data = heapq.heappop(self._queue)
-            return due, data
+            return self._queue.popleft()
 
     def _send(self, due: float, data: bytes) -> None:
         """Write ``data`` with each byte released when its stop bit would have left."""

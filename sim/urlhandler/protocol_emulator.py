@@ -2,14 +2,14 @@
 
 A write is answered synchronously: when :meth:`Serial.write` returns, the reply is already in
 the input buffer (unless a fault or the firmware delay holds it back, in which case it becomes
-readable at its due time). Timeouts, ``in_waiting``, ``reset_input_buffer`` and
+readable at its due time, and holds back every reply behind it: the bytes come out first in,
+first out, as on a wire). Timeouts, ``in_waiting``, ``reset_input_buffer`` and
 ``read_until`` behave as on a real port.
 """
 
 from __future__ import annotations
 
-import heapq
-import itertools
+import collections
 import threading
 import time
 import urllib.parse
@@ -29,8 +29,7 @@ class Serial(SerialBase):
     def __init__(self, *args, **kwargs) -> None:
         self._link: DeviceLink | None = None
         self._buffer = bytearray()
-        self._pending: list[tuple[float, int, bytes]] = []
-        self._seq = itertools.count()
+        self._pending: collections.deque[tuple[float, bytes]] = collections.deque()
         self._cond = threading.Condition()
         super().__init__(*args, **kwargs)
 
@@ -86,9 +85,9 @@ class Serial(SerialBase):
             for chunk in self._link.receive(data):
                 if chunk.delay_s <= 0 and not self._pending:
                     self._buffer += chunk.data
-                else:
-                    due = now + chunk.delay_s
-                    heapq.heappush(self._pending, (due, next(self._seq), chunk.data))
+                else:  # behind what is still on its way: nothing overtakes
+                    due = max(now + chunk.delay_s, self._pending[-1][0] if self._pending else now)
+                    self._pending.append((due, chunk.data))
             self._cond.notify_all()
             return len(data)
 
@@ -134,7 +133,7 @@ class Serial(SerialBase):
     def _release_due(self) -> None:
         now = time.monotonic()
         while self._pending and self._pending[0][0] <= now:
-            self._buffer += heapq.heappop(self._pending)[2]
+            self._buffer += self._pending.popleft()[1]
 
     def reset_input_buffer(self) -> None:
         """Discard what has arrived; replies still on their way arrive later."""

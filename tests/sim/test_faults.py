@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import time
 
 import pytest
@@ -215,3 +216,56 @@ def test_every_kind_is_covered():
         n.removeprefix("test_pty_").split("_")[0] for n in globals() if n.startswith("test_pty_")
     }
     assert names == set(FAULT_KINDS)
+
+
+# --- first in, first out: what a serial line can do ---------------------------------------
+
+BURST = 20
+END = b"b,5.02,5.01\r\n"
+
+
+def _tag(line: bytes) -> int | None:
+    """The k of an ``h,k,k`` reply to ``G,k,k`` then ``H`` (None for any other line)."""
+    m = re.fullmatch(rb".*h,(\d+),(\d+)", line, flags=re.S)
+    return int(m[1]) if m and m[1] == m[2] and m[1] != b"0" else None
+
+
+def _fifo_stream(emu: Emulator, port) -> bytes:
+    """Send tagged commands in one burst; once the robot has answered them all (faults on), a
+    fault-free ``B``: its reply must come out last, after everything queued before it."""
+    handled = []
+    receive_line = emu.link.receive
+    emu.link.receive = lambda data: handled.extend(data.splitlines()) or receive_line(data)
+    port.write(b"".join(b"G,%d,%d\nH\n" % (k, k) for k in range(1, BURST + 1)))
+    deadline = time.monotonic() + 10.0
+    while len(handled) < 2 * BURST and time.monotonic() < deadline:
+        time.sleep(0.005)
+    emu.faults.config = FaultConfig()
+    port.write(b"B\n")
+    return receive(port, lambda got: got.endswith(END), timeout_s=10.0)
+
+
+@pytest.mark.parametrize("transport", ["pty", "inprocess"])
+@pytest.mark.parametrize("kind", FAULT_KINDS)
+def test_every_fault_keeps_the_bytes_in_order(world, kind, transport):
+    faults = FaultConfig(**{kind: 0.5}, seed=11, late_s=0.01, split_gap_s=0.01, garbage_max=4)
+    with Emulator(world, faults=faults, transport=transport) as emu:
+        with serial.serial_for_url(emu.port, timeout=0) as port:
+            stream = _fifo_stream(emu, port)
+        assert emu.faults.counts[kind] > 0
+    assert stream.endswith(END)
+    lines = [line for line in re.split(rb"[\r\n]+", stream[: -len(END)]) if line]
+    if kind == "corrupt":  # one byte of a reply changes: the replies' lengths stay in order
+        expected = [n for k in range(1, BURST + 1) for n in (len(b"g"), len(b"h,%d,%d" % (k, k)))]
+        assert [len(line) for line in lines] == expected
+        return
+    tags = [t for t in map(_tag, lines) if t is not None]
+    assert tags == sorted(set(tags))  # in order, none twice, none mixed with another reply
+    intact = {b"g", *BANNER_ASCII, *(b"h,%d,%d" % (k, k) for k in range(BURST + 1))}
+    if kind != "garbage":
+        assert set(lines) <= intact, f"{kind} made lines no robot sends"
+    if kind in ("late", "split", "merge", "garbage"):
+        assert tags == list(range(1, BURST + 1))  # late, never lost
+
+
+BANNER_ASCII = [line.encode() for line in BANNER_LINES]
