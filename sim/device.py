@@ -71,6 +71,9 @@ class KheperaDevice:
         self._lock = threading.RLock()
         self.resets = 0
         """How many times the device was reset since power-on."""
+        self._assembler = LineAssembler(MAX_LINE)
+        """Not renewed by a reset: bytes after the line that reset the robot came after the
+        reset, and are the start of the next command (on every transport alike)."""
         self._power_on()
 
     def reset(self) -> None:
@@ -85,7 +88,6 @@ class KheperaDevice:
             self.position_pid = POSITION_PID_RESET
             self.leds = [0] * LED_COUNT
             self.bus = bytearray(BUS_SIZE)
-            self._assembler = LineAssembler(MAX_LINE)
             self.world.set_speed(0, 0)
             self.world.set_counters(0, 0)
             self.world.set_profile(*PROFILE_RESET)

@@ -7,6 +7,7 @@ import time
 import pytest
 import serial
 
+from drivers.protocol import BANNER_LINES
 from khepera_hil.clock import SimClock
 from sim import urlhandler
 from sim.device import KheperaDevice
@@ -64,6 +65,31 @@ def test_reset_input_buffer_discards_arrived_bytes(url):
         assert port.in_waiting == 0
         port.write(b"H\n")
         assert port.readline() == b"h,0,0\r\n"
+
+
+@pytest.mark.parametrize(
+    ("writes", "between"),
+    [
+        ([b"restart\nB\n"], b""),
+        ([b"restart\nB", b"\n"], b""),
+        ([b"restart\nB,", b"junk\nB\n"], b"z,Protocol error\r\n"),
+    ],
+)
+def test_the_rest_of_a_write_after_restart_is_the_next_command(url, writes, between):
+    banner = b"".join(line.encode() + b"\r\n" for line in BANNER_LINES)
+    with serial.serial_for_url(url, timeout=0) as port:
+        for data in writes:
+            port.write(data)
+        assert port.read(200) == banner + between + b"b,5.02,5.01\r\n"
+
+
+def test_a_reset_fault_keeps_the_command_behind_it(link, url):
+    link.faults.config = FaultConfig(reset=1.0)
+    with serial.serial_for_url(url, timeout=0) as port:
+        port.write(b"E\nB")
+        link.faults.config = FaultConfig()
+        port.write(b"\n")
+        assert port.read(200).endswith(b"Ready.\r\nb,5.02,5.01\r\n")
 
 
 def test_late_replies_become_readable_at_their_due_time(link, url):
