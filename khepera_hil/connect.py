@@ -14,8 +14,9 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from drivers.protocol import BAUD_RATES
-from khepera_hil.argtypes import pixel_size, seed_value
+from khepera_hil.argtypes import pixel_size, positive_float, seed_value
 from khepera_hil.clock import SimClock, WallClock
+from khepera_hil.lab import FIELDS, LAB_FILE, LabError, Setting, find_lab, resolve
 from khepera_hil.recording import Recorder, add_recording_args
 from khepera_hil.rig import Rig
 
@@ -28,6 +29,8 @@ if TYPE_CHECKING:
     from vision.markers import MarkerLayout
 
 DEFAULT_WORLD = "default"
+_REAL_RIG = ("port", "baud", "camera", "intrinsics")
+"""Lab values that describe the real robot and camera, unused with --emulator."""
 
 
 def add_robot_args(parser: argparse.ArgumentParser, *, recording: bool = True) -> None:
@@ -35,19 +38,21 @@ def add_robot_args(parser: argparse.ArgumentParser, *, recording: bool = True) -
     g = parser.add_argument_group(
         "robot", "a real robot (--port with --camera) or the built-in emulator (--emulator)"
     )
-    g.add_argument("--port", help="serial port or pyserial URL of a Khepera, e.g. /dev/ttyUSB0")
-    g.add_argument(
-        "--baud",
-        type=int,
-        default=9600,
-        choices=BAUD_RATES,
-        metavar="BAUD",
-        help=f"baud rate, one of {', '.join(map(str, BAUD_RATES))} (default 9600, mode 1)",
-    )
+    add_port_args(g)
     g.add_argument("--camera", help="camera: device index, video file, stream URL or image folder")
     g.add_argument("--intrinsics", type=Path, help="camera intrinsics file (calibrate intrinsics)")
     g.add_argument("--layout", type=Path, help="marker layout JSON (default: the design's)")
     g.add_argument("--arena", help="arena size WIDTHxHEIGHT in mm (default 1000x750)")
+    g.add_argument(
+        "--pulse-mm",
+        type=positive_float,
+        help="wheel travel per encoder pulse, mm (default: the lab file's, else 0.08)",
+    )
+    g.add_argument(
+        "--axle-mm",
+        type=positive_float,
+        help="distance between the wheels, mm (default: the lab file's, else 53)",
+    )
     g.add_argument(
         "--emulator",
         nargs="?",
@@ -77,8 +82,62 @@ def add_robot_args(parser: argparse.ArgumentParser, *, recording: bool = True) -
         add_recording_args(parser)
 
 
+def add_port_args(parser: argparse.ArgumentParser | argparse._ArgumentGroup) -> None:
+    """--port, --baud and --lab: which robot, at which rate, and the lab file with defaults."""
+    parser.add_argument(
+        "--port", help="serial port or pyserial URL of a Khepera, e.g. /dev/ttyUSB0 (or the lab's)"
+    )
+    parser.add_argument(
+        "--baud",
+        type=int,
+        default=None,
+        choices=BAUD_RATES,
+        metavar="BAUD",
+        help=f"baud rate, one of {', '.join(map(str, BAUD_RATES))} (mode 1 = 9600, "
+        "2 = 19200, 3 = 38400; default: the lab file's, else 9600)",
+    )
+    parser.add_argument(
+        "--lab",
+        type=Path,
+        metavar="FILE",
+        help=f"lab file with this lab's defaults (default: ./{LAB_FILE} if there)",
+    )
+
+
+def apply_lab(
+    parser: argparse.ArgumentParser,
+    args: argparse.Namespace,
+    names: tuple[str, ...] = tuple(FIELDS),
+    *,
+    emulator: bool = False,
+) -> dict[str, Setting]:
+    """Fill the options ``names`` not given from the lab file, then the defaults; returns each
+    value's source. For the emulator a lab's port, camera and intrinsics (the real rig's) stay
+    unused."""
+    try:
+        lab = find_lab(args.lab)
+    except LabError as e:
+        parser.error(str(e))
+    if emulator:
+        lab = replace(lab, values={k: v for k, v in lab.values.items() if k not in _REAL_RIG})
+    given = vars(args)
+    settings = resolve(lab, {n: given[n] for n in names})
+    for name in names:
+        value = settings[name].value
+        setattr(args, name, Path(value) if FIELDS[name].is_path and value is not None else value)
+    return {n: settings[n] for n in names}
+
+
+def require_port(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """--port and --baud from the options or the lab file; a usage error when no port."""
+    apply_lab(parser, args, ("port", "baud"))
+    if not args.port:
+        parser.error(f"say which robot: --port PORT (or port in [robot] of {LAB_FILE})")
+
+
 def check_robot_args(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
-    """Refuse contradictory or missing robot options with a usage message."""
+    """Fill options from the lab file; refuse contradictory or missing ones with a usage message."""
+    apply_lab(parser, args, emulator=bool(args.emulator))
     if args.emulator and args.port:
         parser.error("give either --port (a real robot) or --emulator, not both")
     if not args.emulator and not args.port:
@@ -217,7 +276,7 @@ def _hardware_from_args(args: argparse.Namespace, recorder: Recorder) -> Rig:
 
     clock = WallClock()
     intrinsics = Intrinsics.load(args.intrinsics) if args.intrinsics else None
-    driver = Khepera(args.port, baudrate=args.baud, clock=clock)
+    driver = Khepera(args.port, baudrate=args.baud, clock=clock, pulse_mm=args.pulse_mm)
     with _closing_on_error(driver.close):
         driver.connect()
         camera = open_source(args.camera, clock=clock)

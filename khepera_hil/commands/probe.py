@@ -7,8 +7,8 @@ import json
 import sys
 import time
 
-from drivers.protocol import BAUD_RATES
 from khepera_hil.argtypes import positive_float, positive_int
+from khepera_hil.connect import add_port_args, require_port
 
 WATCH_RATE_HZ = 4.0
 _ANSI_UP_CLEAR = "\x1b[{n}F"  # cursor to the start of the line n lines up
@@ -26,14 +26,7 @@ DESCRIPTION = (
 def register(subparsers) -> None:
     p = subparsers.add_parser("probe", help="connect to a Khepera and print its state",
                               description=DESCRIPTION)  # fmt: skip
-    p.add_argument("--port", required=True, help="serial port or pyserial URL, e.g. /dev/ttyUSB0")
-    p.add_argument(
-        "--baud",
-        type=int,
-        default=9600,
-        choices=BAUD_RATES,
-        help="baud rate of the robot's running mode (mode 1 = 9600, 2 = 19200, 3 = 38400)",
-    )
+    add_port_args(p)
     p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
     p.add_argument(
         "--watch",
@@ -54,12 +47,13 @@ def register(subparsers) -> None:
         metavar="N",
         help="with --watch: stop after N readings (default: until Ctrl-C)",
     )
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, parser=p)
 
 
 def run(args: argparse.Namespace) -> int:
     from drivers.khepera import Khepera
 
+    require_port(args.parser, args)
     with Khepera(args.port, baudrate=args.baud) as robot:
         if args.watch:
             return _watch(robot, args)

@@ -7,7 +7,7 @@ import json
 import time
 from typing import Any
 
-from drivers.protocol import BAUD_RATES
+from khepera_hil.connect import add_port_args, require_port
 
 SETTLE_POLL_S = 0.05
 
@@ -21,21 +21,15 @@ DESCRIPTION = (
 
 def register(subparsers: Any) -> None:
     p = subparsers.add_parser("stop", help="stop the robot's motors", description=DESCRIPTION)
-    p.add_argument("--port", required=True, help="serial port or pyserial URL, e.g. /dev/ttyUSB0")
-    p.add_argument(
-        "--baud",
-        type=int,
-        default=9600,
-        choices=BAUD_RATES,
-        help="baud rate of the robot's running mode (mode 1 = 9600, 2 = 19200, 3 = 38400)",
-    )
+    add_port_args(p)
     p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, parser=p)
 
 
 def run(args: argparse.Namespace) -> int:
     from drivers.khepera import Khepera
 
+    require_port(args.parser, args)
     with Khepera(args.port, baudrate=args.baud) as robot:
         before = robot.read_speed()
         robot.stop()
