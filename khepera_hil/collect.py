@@ -1,11 +1,14 @@
 """Learning by doing: random wheel speeds, the camera measures what they do.
 
 Each example picks a wheel-speed pair uniformly from the allowed integers, applies it for
-``dt``, and measures from two camera observations the heading change ``theta`` and the chord
-``delta`` travelled by the axle mid-point. Near a wall the robot turns toward the arena's centre
-and drives back, and in front of an obstacle (proximity) it reverses; those moves are not
-examples. Each row is appended and flushed as soon as it
-is measured, so an interrupted run loses nothing and ``resume`` continues it.
+``dt``, stops, and measures from two camera observations of the robot at rest the heading
+change ``theta`` and the chord ``delta`` travelled by the axle mid-point. "At rest" means a frame
+exposed after the wheels report standing still (``E`` reads 0) and a short settle: a camera's
+latency and the motors' lag then cannot leak one speed pair into the next example. ``dt_s`` is
+the time from the speed command to the stop command, as the clock measured it. Near a wall the
+robot turns toward the arena's centre and drives back, and in front of an obstacle (proximity)
+it reverses; those moves are not examples. Each row is appended and flushed as soon as it is
+measured, so an interrupted run loses nothing and ``resume`` continues it.
 """
 
 from __future__ import annotations
@@ -49,6 +52,10 @@ class CollectConfig:
     recovery_dt_s: float = 0.5
     recovery_steps: int = 80
     obstacle_proximity: int = 800
+    settle_s: float = 0.05
+    """After the wheels report standing still, frames exposed this much later show it at rest."""
+    rest_timeout_s: float = 2.0
+    """Longest wait for the wheels to report standing still after a stop."""
 
     def __post_init__(self) -> None:
         if self.n < 0 or self.dt_s <= 0 or self.margin_mm < 0:
@@ -96,23 +103,24 @@ def collect(
     mark_step = getattr(robot, "mark_step", None)
     lost = 0
     before: Observation | None = None
+    eye = _Eye(robot, c, stats)
     try:
         while done + stats.recorded < c.n:
             if mark_step is not None:
                 mark_step(done + stats.recorded)
             if before is None:
-                before = _sighting(robot, c.max_lost, stats)
+                before = eye.at_rest()
             if _near_wall(before.robot, c):
-                before = _recover(robot, c, stats)
+                _recover(robot, c, stats, eye)
+                before = None
                 continue
             if c.obstacle_proximity and _blocked(robot, c.obstacle_proximity):
                 _back_off(robot, c, stats)
                 before = None
                 continue
             left, right = (int(v) for v in rng.integers(c.speeds[0], c.speeds[1] + 1, 2))
-            sent = robot.set_speeds(left, right)
-            robot.clock.sleep(c.dt_s)
-            after = robot.observe()
+            sent, ran_s = _run_for(robot, left, right, c.dt_s)
+            after = eye.at_rest(allow_lost=True)
             if not after.ok:
                 stats.discarded += 1
                 lost += 1
@@ -121,7 +129,7 @@ def collect(
                 before = None
                 continue
             lost = 0
-            writer.write(_example(sent, c.dt_s, before, after))
+            writer.write(_example(sent, ran_s, before, after))
             stats.recorded += 1
             if progress is not None:
                 progress(done + stats.recorded, c.n, stats)
@@ -159,15 +167,78 @@ def _example(sent: WheelSpeeds, dt_s: float, before: Observation, after: Observa
     )
 
 
-def _sighting(robot: Robot, max_lost: int, stats: CollectStats) -> Observation:
-    """Observe until the robot is seen (the robot is standing still or known to move)."""
-    for _ in range(max_lost + 1):
-        obs = robot.observe()
-        if obs.ok:
-            return obs
-        stats.discarded += 1
-        robot.clock.sleep(0.05)
-    raise CollectError(f"robot not seen in {max_lost + 1} frames in a row: {obs.detail}")
+def _run_for(robot: Robot, left: int, right: int, dt_s: float) -> tuple[WheelSpeeds, float]:
+    """Run the wheels at (left, right) for ``dt_s`` and stop; what was sent and the duration
+    measured from the speed command to the stop command (each takes its wire time)."""
+    clock = robot.clock
+    t0 = clock.now()
+    sent = robot.set_speeds(left, right)
+    clock.sleep(max(0.0, dt_s - (clock.now() - t0)))
+    t1 = clock.now()
+    robot.stop()
+    return sent, t1 - t0
+
+
+class _Eye:
+    """Camera fixes of the robot at rest: after a stop, a frame exposed once it stands still.
+
+    It learns how old frames are when they arrive (the camera's latency) and waits that long
+    before looking, rather than reading frame after frame that still shows the robot moving."""
+
+    MAX_STALE = 30  # frames exposed before the rest, read while waiting for a fresh one
+
+    def __init__(self, robot: Robot, config: CollectConfig, stats: CollectStats) -> None:
+        self.robot, self.c, self.stats = robot, config, stats
+        self.age_s = 0.0
+
+    def at_rest(self, *, allow_lost: bool = False) -> Observation:
+        """The robot stopped and seen in a frame exposed after it stood still.
+
+        ``allow_lost`` returns one frame without the robot instead of looking again."""
+        clock = self.robot.clock
+        rest = self._wait_for_rest() + self.c.settle_s
+        clock.sleep(max(0.0, rest + self.age_s - clock.now()))
+        lost = stale = 0
+        while True:
+            obs = self.robot.observe()
+            self.age_s = max(0.0, clock.now() - obs.t_s)
+            if obs.t_s < rest:
+                stale += 1
+                if stale > self.MAX_STALE:
+                    raise CollectError(
+                        f"no camera frame exposed after the robot stopped in {stale}"
+                    )
+                continue
+            if obs.ok or allow_lost:
+                return obs
+            self.stats.discarded += 1
+            lost += 1
+            if lost > self.c.max_lost:
+                raise CollectError(f"robot not seen in {lost} frames in a row: {obs.detail}")
+            clock.sleep(0.05)
+
+    def moving(self) -> Observation:
+        """A fix while the robot may be moving (recovery moves, which are not examples)."""
+        for _ in range(self.c.max_lost + 1):
+            obs = self.robot.observe()
+            if obs.ok:
+                return obs
+            self.stats.discarded += 1
+            self.robot.clock.sleep(0.05)
+        raise CollectError(f"robot not seen in {self.c.max_lost + 1} frames in a row: {obs.detail}")
+
+    def _wait_for_rest(self) -> float:
+        """Stop, then poll the wheel speeds until both read 0; the time they did."""
+        robot, clock = self.robot, self.robot.clock
+        robot.stop()
+        deadline = clock.now() + self.c.rest_timeout_s
+        while robot.read_speeds() != WheelSpeeds(0, 0):
+            if clock.now() > deadline:
+                raise CollectError(
+                    f"the wheels still turn {self.c.rest_timeout_s:g} s after the stop command"
+                )
+            clock.sleep(0.01)
+        return clock.now()
 
 
 def _wall_distance_mm(pose: Pose, arena_mm: tuple[float, float]) -> float:
@@ -197,18 +268,18 @@ def _back_off(robot: Robot, c: CollectConfig, stats: CollectStats) -> None:
     stats.recovery_steps += 1
 
 
-def _recover(robot: Robot, c: CollectConfig, stats: CollectStats) -> Observation:
+def _recover(robot: Robot, c: CollectConfig, stats: CollectStats, eye: _Eye) -> None:
     """Turn toward the centre and drive until well clear of the walls; not examples."""
     stats.recoveries += 1
     w, h = c.arena_mm
     centre = Point(w / 2, h / 2)
     clear = c.margin_mm + 0.25 * (min(w, h) / 2 - c.margin_mm)
-    obs = _sighting(robot, c.max_lost, stats)
+    obs = eye.moving()
     for _ in range(c.recovery_steps):
         phi, rho = obs.robot.bearing_to(centre)
         if _wall_distance_mm(obs.robot, c.arena_mm) >= clear or rho < 30.0:
             robot.set_speeds(0, 0)
-            return obs
+            return
         if abs(phi) > 0.3:
             spin = 3 if phi > 0 else -3
             robot.set_speeds(-spin, spin)
@@ -216,6 +287,6 @@ def _recover(robot: Robot, c: CollectConfig, stats: CollectStats) -> Observation
             robot.set_speeds(max(c.speeds[1], 3), max(c.speeds[1], 3))
         robot.clock.sleep(c.recovery_dt_s)
         stats.recovery_steps += 1
-        obs = _sighting(robot, c.max_lost, stats)
+        obs = eye.moving()
     robot.set_speeds(0, 0)
     raise CollectError(f"could not bring the robot back from the wall in {c.recovery_steps} moves")

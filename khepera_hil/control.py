@@ -7,6 +7,11 @@ wheel speeds, which are applied for ``dt``. A camera fix replaces the believed p
 fixes the steering model's forward mode predicts each step's displacement (dead reckoning).
 With ``adapt`` the forward predictions are checked at every fix; when they stay wrong the robot
 takes a fix every step and trains the map online on what it measures, until they agree again.
+
+On the wall clock a fix is old when it arrives: the pose its frame shows is carried forward from
+the frame's exposure time to the decision time with the speeds sent since (the steering model's
+forward mode, each pair for as long as it ran), and a frame no newer than the last fix is never
+taken as a new one.
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from khepera_hil.dead_reckoning import CommandLog
 from khepera_hil.robot import (
     SPEED_UNIT_MM_S,
     CameraError,
@@ -138,16 +144,6 @@ def _arc_over_chord(theta_rad: float) -> float:
     return 1.0 if abs(half) < 1e-9 else half / math.sin(half)
 
 
-def advance(pose: Pose, theta_rad: float, delta_mm: float) -> Pose:
-    """The pose after a step that turned by theta and moved the mid-point by the chord delta."""
-    mid = pose.theta_rad + theta_rad / 2
-    return Pose(
-        pose.x_mm + delta_mm * math.cos(mid),
-        pose.y_mm + delta_mm * math.sin(mid),
-        wrap_angle(pose.theta_rad + theta_rad),
-    )
-
-
 def displacement(before: Pose, after: Pose) -> tuple[float, float]:
     """(theta_rad, delta_mm) between two poses: heading change and signed chord of the mid-point."""
     theta = wrap_angle(after.theta_rad - before.theta_rad)
@@ -240,6 +236,8 @@ class GotoResult:
     adapt_switches: int = 0
     learned: int = 0
     guard_steps: int = 0
+    stale: int = 0
+    """Frames no newer than the last fix, not used as fixes."""
     detail: str = ""
     records: list[StepRecord] = field(default_factory=list)
 
@@ -256,8 +254,19 @@ class _Adapter:
         self.active = False
         self.bad = self.good = self.switches = self.learned = 0
 
-    def on_fix(self, fix: Pose, believed: Pose, last_fix: Pose, steps: int, sent: WheelSpeeds):
-        """Compare a fix with the dead-reckoned belief; learn from it while adapting."""
+    def on_fix(
+        self,
+        fix: Pose,
+        believed: Pose,
+        last_fix: Pose,
+        steps: int,
+        sent: WheelSpeeds,
+        ran_s: float,
+    ):
+        """Compare a fix with the dead-reckoned belief; learn from it while adapting.
+
+        ``ran_s`` is how long ``sent`` ran between the two fixes: the example is scaled to one
+        step of ``dt`` (a step on the wall clock lasts a little longer than ``dt``)."""
         c = self.config
         per_step = max(steps, 1)
         error_mm = fix.point.distance_to(believed.point) / per_step
@@ -274,7 +283,9 @@ class _Adapter:
             return None
         if steps != 1:
             return None
-        self.steering.learn(sent, *displacement(last_fix, fix))
+        theta, delta = displacement(last_fix, fix)
+        scale = c.dt_s / ran_s if ran_s > 0 else 1.0
+        self.steering.learn(sent, theta * scale, delta * scale)
         self.learned += 1
         right = error_mm < c.adapt_ok_mm and error_rad < c.adapt_ok_rad
         self.good = self.good + 1 if right else 0
@@ -327,7 +338,12 @@ class _GotoLoop:
         self.adapter = _Adapter(config, steering) if config.adapt else None
         self.result = GotoResult("out_of_steps", target=target)
         self.believed: Pose | None = None
+        """Where the robot is believed to be at ``belief_s``."""
+        self.belief_s = robot.clock.now()
         self.last_fix: Pose | None = None
+        self.last_fix_s = -math.inf  # decision time the last fix was carried to
+        self.exposed_s = -math.inf  # exposure time of the last fix's frame
+        self.log = CommandLog(steering.predict, config.dt_s, robot.clock.now())
         self.since_fix = self.lost = self.inside = 0
         self.sent = WheelSpeeds(0, 0)
         self.sightings: list[Point] = []
@@ -342,6 +358,7 @@ class _GotoLoop:
             fix = self._fix() if self._fix_due(step) else None
             if self.believed is None or r.reason == "lost":
                 return
+            self._bring_belief_forward()
             goal = self.target or _mean_point(self.sightings)
             r.target, r.believed = goal, self.believed
             if goal is None:
@@ -399,10 +416,15 @@ class _GotoLoop:
         for attempt in range(self.c.max_lost + 1):
             obs = self.robot.observe()
             r.fixes += 1
+            if obs.ok and obs.t_s <= self.exposed_s:
+                r.stale += 1  # not newer than the last fix: never a new one
+                if self.believed is not None:
+                    return None
+                continue
             if obs.target is not None and self.target is None:
                 self.sightings.append(obs.target)
             if obs.ok:
-                self._use_fix(obs.robot)
+                self._use_fix(obs.robot, obs.t_s)
                 if self.target is None and not self.sightings and attempt < self.c.max_lost:
                     continue  # the robot but not yet the target marker: look again
                 return obs.robot
@@ -415,20 +437,35 @@ class _GotoLoop:
                 return None  # dead-reckon through this one
         return None
 
-    def _use_fix(self, fix: Pose) -> None:
+    def _use_fix(self, seen: Pose, exposed_s: float) -> None:
+        now = self.robot.clock.now()
+        fix = self.log.carry(seen, exposed_s, now)
+        self._bring_belief_forward()
         if self.adapter is not None and self.last_fix is not None and self.believed is not None:
             message = self.adapter.on_fix(
-                fix, self.believed, self.last_fix, self.since_fix, self.sent
+                fix, self.believed, self.last_fix, self.since_fix, self.sent, now - self.last_fix_s
             )
             _event(self.recorder, message)
             if not self.adapter.active:
                 self._record_adapted_map()
         self.believed, self.last_fix, self.since_fix, self.lost = fix, fix, 0, 0
+        self.belief_s = self.last_fix_s = now
+        self.exposed_s = exposed_s
+
+    def _bring_belief_forward(self) -> None:
+        """Dead-reckon the belief to now with the speeds that ran since it was formed."""
+        now = self.robot.clock.now()
+        if self.believed is not None:
+            self.believed = self.log.carry(self.believed, self.belief_s, now)
+        self.belief_s = now
 
     def _drive(self, step: int, theta: float, rho: float, fix: Pose | None, goal: Point) -> None:
         decision = self.steering.choose(theta, rho)
+        clock = self.robot.clock
+        before = clock.now()
         self.sent = self.robot.set_speeds(decision.left, decision.right)
-        self.robot.clock.sleep(self.c.dt_s)
+        self.log.sent((before + clock.now()) / 2, self.sent)  # the robot took it mid-exchange
+        clock.sleep(self.c.dt_s)
         predicted = self.steering.predict(self.sent)
         _log_step(self.recorder, self.steering, decision, self.believed, goal)
         adapting = self.adapter is not None and self.adapter.active
@@ -446,7 +483,7 @@ class _GotoLoop:
         self.result.records.append(record)
         if self.on_step is not None:
             self.on_step(record)
-        self.believed = advance(self.believed, *predicted)
+        self._bring_belief_forward()
         self.since_fix += 1
         self.result.steps += 1
 

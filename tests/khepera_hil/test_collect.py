@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import csv
+
 import numpy as np
 import pytest
 from kinematic_robot import KinematicRobot
@@ -82,3 +84,42 @@ def test_proximity_backs_the_robot_off_walls_the_margin_lets_it_reach(tmp_path):
     assert stats.recorded == 150 and stats.recoveries >= 1
     touching = [p for p in poses if min(p.x_mm, p.y_mm, 1000 - p.x_mm, 750 - p.y_mm) <= 27.5]
     assert len(touching) < 0.1 * len(poses)  # it reverses off the wall instead of pushing on
+
+
+def test_under_lab_realism_each_example_is_the_true_displacement(tmp_path):
+    """A late, lossy, JPEG camera, lagging motors and a paced line: examples still measure
+    what the robot did, because both frames are exposed with the robot at rest."""
+    from khepera_hil.connect import emulated_rig
+    from khepera_hil.control import displacement
+    from sim.camera import CameraConfig
+    from sim.realism import PRESETS
+    from sim.world_config import load_world
+
+    world = load_world().with_changes(obstacles=(), lamps=())
+    camera = CameraConfig(width_px=800, height_px=450)
+    with emulated_rig(world, camera_config=camera, realism=PRESETS["lab"]) as rig:
+        rig.world.set_pose(Pose(500, 375, 0.3))
+        truth: dict[float, Pose] = {}
+        observe = rig.observe
+
+        def observe_and_remember():
+            obs = observe()
+            truth[obs.t_s] = rig.world.pose_at(obs.t_s)[0]
+            return obs
+
+        rig.observe = observe_and_remember
+        with DatasetWriter(tmp_path / "d.csv") as writer:
+            collect(rig, writer, CollectConfig(n=12, seed=5, obstacle_proximity=0))
+    rows = list(csv.DictReader((tmp_path / "d.csv").open()))
+    assert len(rows) == 12
+    errors = []
+    for row in rows:
+        start, end = truth[float(row["t_start_s"])], truth[float(row["t_end_s"])]
+        theta, delta = displacement(start, end)
+        errors.append((float(row["theta_rad"]) - theta, float(row["delta_mm"]) - delta))
+        assert float(row["dt_s"]) == pytest.approx(1.0, abs=0.02)
+        assert float(row["t_end_s"]) - float(row["t_start_s"]) > 1.1  # stopped and settled
+    theta_err, delta_err = np.abs(np.array(errors)).T
+    # what the tracker measures of one frame at 800x450 (the ideal camera does no better)
+    assert np.median(theta_err) < 0.006 and theta_err.max() < 0.03
+    assert np.median(delta_err) < 0.1 and delta_err.max() < 0.3

@@ -12,11 +12,11 @@ from khepera_hil.control import (
     AnalyticSteering,
     EkmSteering,
     GotoConfig,
-    advance,
     displacement,
     goto,
     parse_mode,
 )
+from khepera_hil.dead_reckoning import advance
 from khepera_hil.ekm import ExtendedKohonenMap
 from khepera_hil.robot import CameraError, Point, Pose, WheelSpeeds
 
@@ -252,3 +252,43 @@ def test_ctrl_c_stops_the_motors_and_exits_without_a_traceback(tmp_path):
     assert "Traceback" not in rest
     after = host.findall(rest)
     assert after and after[-1] == "D,0,0"  # the emulated robot acknowledged the stop last
+
+
+class RepeatingRobot(KinematicRobot):
+    """A camera path that hands the previous frame over again every other time."""
+
+    _last = None
+
+    def observe(self):
+        if self.observations % 2 == 1 and self._last is not None:
+            self.observations += 1
+            return self._last
+        self._last = super().observe()
+        return self._last
+
+
+def test_a_repeated_frame_is_never_taken_as_a_new_fix(ekm):
+    robot = RepeatingRobot(pose=START, seed=3)
+    result = goto(robot, EkmSteering(ekm), TARGET, GotoConfig(mode="camera"))
+    assert result.arrived and final_error(robot) < 15.0
+    assert result.stale >= result.steps // 3  # every other frame was a repeat
+    fixes = [r.fix for r in result.records]
+    assert sum(f is None for f in fixes) == result.stale  # those steps dead-reckoned
+    assert len({(f.x_mm, f.y_mm) for f in fixes if f is not None}) == len(fixes) - result.stale
+
+
+def test_goto_reaches_the_target_under_lab_realism_in_simulated_time():
+    """Late frames (carried forward to the decision), lagging motors, wheel gain errors the
+    steering is not told about, a paced line, estimated intrinsics."""
+    from khepera_hil.connect import emulated_rig
+    from sim.camera import CameraConfig
+    from sim.realism import PRESETS
+    from sim.world_config import load_world
+
+    world = load_world().with_changes(obstacles=(), lamps=())
+    camera = CameraConfig(width_px=800, height_px=450)
+    with emulated_rig(world, camera_config=camera, realism=PRESETS["lab"]) as rig:
+        rig.world.set_pose(START)
+        result = goto(rig, AnalyticSteering(), TARGET, GotoConfig(mode="camera"))
+        error = rig.world.pose().point.distance_to(TARGET)
+    assert result.arrived and error < 15.0 and result.stale == 0
