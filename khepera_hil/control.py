@@ -21,12 +21,14 @@ import math
 import re
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
 
 from khepera_hil.dead_reckoning import CommandLog
 from khepera_hil.robot import (
+    MAX_SPEED,
     SPEED_UNIT_MM_S,
     CameraError,
     LinkError,
@@ -67,6 +69,34 @@ class Steering(Protocol):
     def learn(self, speeds: WheelSpeeds, theta_rad: float, delta_mm: float) -> None: ...
 
 
+def check_steering_map(ekm: Any) -> None:
+    """Refuse a map that cannot steer a Khepera: it must map (wl, wr) to (theta_rad, delta_mm)
+    with every fan-in weight a wheel speed the robot takes (within ±MAX_SPEED)."""
+    if (ekm.in_dim, ekm.out_dim) != (2, 2):
+        raise ValueError(
+            f"a steering map maps 2 wheel speeds to (theta_rad, delta_mm), "
+            f"this one {ekm.in_dim} inputs to {ekm.out_dim} outputs"
+        )
+    worst = float(np.max(np.abs(ekm.fan_in)))
+    if worst > MAX_SPEED:
+        raise ValueError(
+            f"fan_in holds wheel speeds up to {worst:.6g}; the robot's speed range is "
+            f"-{MAX_SPEED}..{MAX_SPEED} Khepera units"
+        )
+
+
+def load_steering_map(path: str | Path) -> Any:
+    """The trained map in ``path``, checked to steer a Khepera; ModelFileError naming the file."""
+    from khepera_hil.ekm import ExtendedKohonenMap, ModelFileError
+
+    ekm = ExtendedKohonenMap.load(path)
+    try:
+        check_steering_map(ekm)
+    except ValueError as e:
+        raise ModelFileError(f"{path}: {e}") from None
+    return ekm
+
+
 class EkmSteering:
     """The Extended Kohonen Map as the inverse (backward) and forward model of one step."""
 
@@ -79,6 +109,7 @@ class EkmSteering:
         learn_eps: float = 0.3,
         learn_sigma: float = 0.35,
     ) -> None:
+        check_steering_map(ekm)
         self.ekm = ekm
         self.tol = tol
         self.order = order

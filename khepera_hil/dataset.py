@@ -16,6 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
+from khepera_hil.robot import MAX_SPEED
+
 INPUT_COLUMNS = ("wl", "wr")
 """The EKM's inputs: commanded wheel speeds, Khepera units."""
 
@@ -24,6 +26,14 @@ OUTPUT_COLUMNS = ("theta_rad", "delta_mm")
 
 REQUIRED_COLUMNS = INPUT_COLUMNS + OUTPUT_COLUMNS
 """What ``read_examples`` needs; other columns are ignored."""
+
+
+MAX_ABS_VALUE = 1e6
+"""Largest magnitude of any measured value (mm, rad, s): beyond it a row is not a measurement,
+and values near float's limit would overflow the map's normalisation into NaN weights."""
+
+LIMITS = {"wl": float(MAX_SPEED), "wr": float(MAX_SPEED)}
+"""Tighter bounds per column: wheel speeds are within the robot's speed range."""
 
 
 class DatasetError(ValueError):
@@ -108,8 +118,27 @@ def _read_rows(
             raise DatasetError(f"{path}: line {line_no}: not a number ({e})") from e
         if not all(math.isfinite(v) for v in values):
             raise DatasetError(f"{path}: line {line_no}: non-finite value in {columns}")
+        for name, v in zip(columns, values, strict=True):
+            limit = LIMITS.get(name, MAX_ABS_VALUE)
+            if abs(v) > limit:
+                raise DatasetError(
+                    f"{path}: line {line_no}: {name} = {v:g} is outside -{limit:g}..{limit:g}"
+                )
         rows.append(values)
     return rows
+
+
+def dataset_warnings(X: np.ndarray, Y: np.ndarray, neurons: int) -> list[str]:
+    """What makes a dataset too thin to train a map of ``neurons`` on (empty when it is fine)."""
+    pairs = len(np.unique(X, axis=0))
+    notes = []
+    if len(X) < neurons:
+        notes.append(f"only {len(X)} examples for a map of {neurons} neurons")
+    if pairs < 2 or len(np.unique(Y, axis=0)) < 2:
+        notes.append("every example is the same: the map cannot learn any relation")
+    elif pairs < neurons:
+        notes.append(f"only {pairs} distinct speed pairs for {neurons} neurons")
+    return notes
 
 
 class DatasetWriter:

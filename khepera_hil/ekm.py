@@ -37,6 +37,13 @@ import numpy as np
 FORMAT_VERSION = 1
 """Version of the ``.npz`` model layout written by :meth:`ExtendedKohonenMap.save`."""
 
+MAX_NEURONS = 1024
+"""Largest map (e.g. 32 x 32): the neighbourhood tables hold neurons² entries, so a much bigger
+map takes gigabytes before training starts; the paper's map has 36 neurons."""
+
+MAX_DIM = 64
+"""Most input or output components a map takes."""
+
 DEFAULT_PASSES = 15
 """Default training length in passes over the examples (steps = passes x examples)."""
 
@@ -153,6 +160,11 @@ class ExtendedKohonenMap:
         ):
             if int(value) != value or value < 1:
                 raise ValueError(f"{name}={value} must be a positive integer")
+        if rows * cols > MAX_NEURONS or max(in_dim, out_dim) > MAX_DIM:
+            raise ValueError(
+                f"a {rows}x{cols} map from {in_dim} to {out_dim} components is too big: at most "
+                f"{MAX_NEURONS} neurons (rows x cols) and {MAX_DIM} components each way"
+            )
         if init not in ("random", "grid"):
             raise ValueError(f"init={init!r} must be 'random' or 'grid'")
         self.rows, self.cols, self.in_dim, self.out_dim = (

@@ -495,11 +495,11 @@ def load_or_train(
     progress: Progress | None = None,
 ):
     """The map from ``model``, else ``out_dir/model.npz`` if there, else collected and trained."""
-    from khepera_hil.ekm import ExtendedKohonenMap
+    from khepera_hil.control import load_steering_map
 
     path = Path(model) if model else out_dir / "model.npz"
     if path.exists():
-        return ExtendedKohonenMap.load(path), {"path": str(path)}
+        return load_steering_map(path), {"path": str(path)}
     if model:
         raise FileNotFoundError(f"model {path} does not exist")
     return collect_and_train(out_dir, config, progress)

@@ -106,15 +106,14 @@ def mode_arg(text: str) -> str:
 def steering_from_args(args: argparse.Namespace, dt_s: float):
     """The EKM loaded from --model, or the analytic baseline with --analytic."""
     from drivers.units import speed_to_mm_s
-    from khepera_hil.control import AnalyticSteering, EkmSteering
-    from khepera_hil.ekm import ExtendedKohonenMap
+    from khepera_hil.control import AnalyticSteering, EkmSteering, load_steering_map
 
     if getattr(args, "analytic", False):
         unit_mm_s = speed_to_mm_s(1, args.pulse_mm)  # the lab's odometry calibration
         return AnalyticSteering(dt_s=dt_s, axle_mm=args.axle_mm, unit_mm_s=unit_mm_s)
     if not args.model:
         args.parser.error("--model is required (or --analytic for the baseline)")
-    return EkmSteering(ExtendedKohonenMap.load(args.model), tol=getattr(args, "tol", None))
+    return EkmSteering(load_steering_map(args.model), tol=getattr(args, "tol", None))
 
 
 def run(args: argparse.Namespace) -> int:

@@ -44,15 +44,25 @@ def parse_grid(text: str) -> tuple[int, int]:
         rows, cols = (int(v) for v in parts)
     except ValueError:
         raise argparse.ArgumentTypeError(f"grid {text!r} must look like 6x6") from None
-    if rows < 1 or cols < 1 or rows * cols < 2:
-        raise argparse.ArgumentTypeError(f"grid {text!r} needs at least 2 neurons")
+    from khepera_hil.ekm import MAX_NEURONS
+
+    if rows < 1 or cols < 1 or not 2 <= rows * cols <= MAX_NEURONS:
+        raise argparse.ArgumentTypeError(
+            f"grid {text!r} must have 2..{MAX_NEURONS} neurons (rows x cols), "
+            f"got {max(rows, 0) * max(cols, 0)}"
+        )
     return rows, cols
 
 
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from khepera_hil.dataset import INPUT_COLUMNS, OUTPUT_COLUMNS, read_examples
+    from khepera_hil.dataset import (
+        INPUT_COLUMNS,
+        OUTPUT_COLUMNS,
+        dataset_warnings,
+        read_examples,
+    )
     from khepera_hil.ekm import ExtendedKohonenMap, stderr_progress
 
     X, Y = read_examples(args.dataset)
@@ -62,6 +72,8 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"{args.dataset}: {len(X)} examples are too few to hold some out")
     test, train = order[:n_test], order[n_test:]
     rows, cols = args.grid
+    for note in dataset_warnings(X[train], Y[train], rows * cols):
+        print(f"train: warning: {args.dataset}: {note}", file=sys.stderr)
     ekm = ExtendedKohonenMap(
         rows,
         cols,

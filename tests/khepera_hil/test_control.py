@@ -14,10 +14,11 @@ from khepera_hil.control import (
     GotoConfig,
     displacement,
     goto,
+    load_steering_map,
     parse_mode,
 )
 from khepera_hil.dead_reckoning import advance
-from khepera_hil.ekm import ExtendedKohonenMap
+from khepera_hil.ekm import ExtendedKohonenMap, ModelFileError
 from khepera_hil.robot import CameraError, Point, Pose, WheelSpeeds
 
 START = Pose(300.0, 300.0, 0.5)
@@ -292,3 +293,19 @@ def test_goto_reaches_the_target_under_lab_realism_in_simulated_time():
         result = goto(rig, AnalyticSteering(), TARGET, GotoConfig(mode="camera"))
         error = rig.world.pose().point.distance_to(TARGET)
     assert result.arrived and error < 15.0 and result.stale == 0
+
+
+def test_a_map_whose_fan_in_leaves_the_speed_range_cannot_steer(ekm, tmp_path):
+    absurd = ExtendedKohonenMap.from_weights(6, 6, ekm.fan_in * 1e300, ekm.fan_out)
+    with pytest.raises(ValueError, match=r"fan_in holds wheel speeds up to .*-127\.\.127"):
+        EkmSteering(absurd)
+    path = absurd.save(tmp_path / "absurd.npz")
+    with pytest.raises(ModelFileError, match=f"{path}: fan_in holds wheel speeds"):
+        load_steering_map(path)
+    assert np.array_equal(load_steering_map(ekm.save(tmp_path / "ok.npz")).fan_in, ekm.fan_in)
+
+
+def test_a_map_of_other_dimensions_cannot_steer():
+    other = ExtendedKohonenMap.from_weights(2, 2, np.zeros((4, 3)), np.zeros((4, 2)))
+    with pytest.raises(ValueError, match="3 inputs to 2 outputs"):
+        EkmSteering(other)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from khepera_hil.dataset import (
@@ -11,6 +12,7 @@ from khepera_hil.dataset import (
     DatasetWriter,
     Example,
     count_examples,
+    dataset_warnings,
     read_examples,
 )
 
@@ -121,6 +123,9 @@ def test_reader_needs_only_the_required_columns_in_any_order(tmp_path):
         ("wl,wr,theta_rad,delta_mm\n1,2,3,4\n1,2,x,4\n", "line 3: not a number"),
         ("wl,wr,theta_rad,delta_mm\n1,2,3,4\n1,2,3\n", "line 3 has 3 fields"),
         ("wl,wr,theta_rad,delta_mm\n1,2,inf,4\n", "line 2: non-finite"),
+        ("wl,wr,theta_rad,delta_mm\n1,2,3,4\n1,2,3,1e308\n", r"line 3: delta_mm = 1e\+308 is out"),
+        ("wl,wr,theta_rad,delta_mm\n300,2,3,4\n", r"line 2: wl = 300 is outside -127\.\.127"),
+        ("wl,wr,theta_rad,delta_mm\n1,2,-2e6,4\n", "theta_rad"),
     ],
 )
 def test_bad_datasets_name_what_is_wrong(tmp_path, text, message):
@@ -134,3 +139,17 @@ def test_missing_dataset_is_a_dataset_error(tmp_path):
     with pytest.raises(DatasetError, match="no such dataset"):
         read_examples(tmp_path / "absent.csv")
     assert count_examples(tmp_path / "absent.csv") == 0
+
+
+def test_thin_datasets_are_warned_about():
+    rng = np.random.default_rng(0)
+    X = rng.integers(0, 6, (400, 2)).astype(float)
+    Y = np.column_stack([X[:, 1] - X[:, 0], X.sum(axis=1)])
+    assert dataset_warnings(X, Y, 36) == []
+    assert dataset_warnings(X[:1], Y[:1], 36) == [
+        "only 1 examples for a map of 36 neurons",
+        "every example is the same: the map cannot learn any relation",
+    ]
+    constant = np.ones((400, 2))
+    assert "every example is the same" in dataset_warnings(constant, constant, 36)[0]
+    assert dataset_warnings(X, Y, 100) == ["only 36 distinct speed pairs for 100 neurons"]

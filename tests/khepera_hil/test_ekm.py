@@ -11,6 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from khepera_hil.ekm import (
+    MAX_NEURONS,
     ExtendedKohonenMap,
     ModelFileError,
     NotFittedError,
@@ -308,6 +309,8 @@ def test_bad_model_files_give_model_file_errors(trained, tmp_path):
     cases["truncated.npz"] = "corrupt"
     newer = np.array(json.dumps({**ekm.metadata(), "format_version": 99}))
     other = np.array(json.dumps({"format": "something else"}))
+    bigger = np.array(json.dumps({**ekm.metadata(), "rows": 100, "cols": 100}))
+    wider = np.array(json.dumps({**ekm.metadata(), "in_dim": 10**6}))
     for name, change, message in [
         ("missing.npz", {"fan_out": None}, "missing"),
         ("shape.npz", {"fan_in": np.zeros((35, 2))}, "fan_in"),
@@ -324,6 +327,8 @@ def test_bad_model_files_give_model_file_errors(trained, tmp_path):
             "not an EKM",
         ),
         ("scale.npz", {"in_scale": np.array([1.0, 0.0])}, "scales"),
+        ("big.npz", {"metadata": bigger}, "too big: at most 1024 neurons"),
+        ("wide.npz", {"metadata": wider}, "64 components"),
     ]:
         (tmp_path / name).write_bytes(raw)
         rewrite(tmp_path / name, **change)
@@ -436,3 +441,25 @@ def test_a_foreign_npz_names_the_missing_arrays(tmp_path):
     np.savez(tmp_path / "other.npz", weights=np.zeros(3))
     with pytest.raises(ModelFileError, match=r"EKM model \(no fan_in, fan_out, .*metadata\)"):
         ExtendedKohonenMap.load(tmp_path / "other.npz")
+
+
+def test_a_huge_grid_in_the_metadata_is_refused_before_anything_is_allocated(trained, tmp_path):
+    import tracemalloc
+
+    ekm, _, _ = trained
+    path = ekm.save(tmp_path / "m.npz")
+    rewrite(path, metadata=np.array(json.dumps({**ekm.metadata(), "rows": 1000, "cols": 1000})))
+    tracemalloc.start()
+    try:
+        with pytest.raises(ModelFileError, match=f"{path}: bad model metadata.*1000x1000"):
+            ExtendedKohonenMap.load(path)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 10 * 2**20  # a 1000x1000 map's tables would be terabytes
+
+
+def test_the_map_size_is_bounded_when_it_is_made():
+    assert ExtendedKohonenMap(32, 32, 2, 2).size == MAX_NEURONS
+    with pytest.raises(ValueError, match="too big"):
+        ExtendedKohonenMap(300, 300, 2, 2)

@@ -68,6 +68,7 @@ def test_train_reports_missing_columns(tmp_path):
     ("option", "value", "message"),
     [
         ("--grid", "6by6", "must look like 6x6"),
+        ("--grid", "300x300", "must have 2..1024 neurons (rows x cols), got 90000"),
         ("--steps", "0", "must be >= 1"),
         ("--holdout", "1.5", "must be in"),
     ],
@@ -77,3 +78,27 @@ def test_train_rejects_bad_arguments(tmp_path, capsys, option, value, message):
         main(["train", "d.csv", "--out", str(tmp_path / "m.npz"), option, value])
     assert exit_info.value.code == 2
     assert message in capsys.readouterr().err
+
+
+def test_train_refuses_a_huge_value_instead_of_writing_nan_weights(tmp_path):
+    data = write_dataset(tmp_path / "data.csv", n=50)
+    with open(data, "a") as f:
+        f.write("1,2,0.1,1e308" + ",0" * 9 + "\n")
+    with pytest.raises(DatasetError, match="line 52: delta_mm = 1e"):
+        main(["train", str(data), "--out", str(tmp_path / "m.npz")])
+    assert not (tmp_path / "m.npz").exists()
+
+
+@pytest.mark.parametrize(
+    ("n", "constant", "warning"),
+    [(1, False, "only 1 examples"), (200, True, "every example is the same")],
+)
+def test_train_warns_about_a_thin_dataset(tmp_path, capsys, n, constant, warning):
+    data = tmp_path / "data.csv"
+    with DatasetWriter(data) as writer:
+        for i in range(n):
+            wl, wr = (3.0, 3.0) if constant else (float(i % 6), 2.0)
+            writer.write(Example(wl, wr, 0.0, 4.0 * (wl + wr), 1.0, i, i + 1, 0, 0, 0, 0, 0, 0))
+    out = tmp_path / "m.npz"
+    assert main(["train", str(data), "--out", str(out), "--steps", "50", "--holdout", "0"]) == 0
+    assert f"train: warning: {data}: {warning}" in capsys.readouterr().err
