@@ -85,6 +85,7 @@ def register(subparsers: Any) -> None:
     )
     _board_args(intr)
     intr.set_defaults(func=run_intrinsics)
+    _odometry_parser(sub)
     board = sub.add_parser(
         "board",
         help="write a ChArUco board image (.png or .pdf) to print",
@@ -103,6 +104,75 @@ def register(subparsers: Any) -> None:
     )
     _board_args(board)
     board.set_defaults(func=run_board)
+
+
+def _odometry_parser(sub: Any) -> None:
+    from khepera_hil.connect import add_robot_args
+
+    p = sub.add_parser(
+        "odometry",
+        help="fit the robot's pulse size and axle length under the camera",
+        description=(
+            "Drive a few straight runs (forward and back) and turns on the spot (left and "
+            "right), each measured by the camera with the wheels at rest, and fit the pulse size "
+            "(mm of wheel travel per encoder pulse) and the axle length with their standard "
+            "errors. The result goes into the [odometry] table of the lab file (./khepera-hil."
+            "toml or --lab FILE), where every command finds it. Leave about 250 mm of free floor "
+            "ahead of and behind the robot. The motors are stopped on every exit."
+        ),
+    )
+    p.add_argument("--runs", type=positive_int, default=4, help="straight runs (4)")
+    p.add_argument("--turns", type=positive_int, default=4, help="turns on the spot (4)")
+    p.add_argument(
+        "--speed", type=positive_int, default=8, help="straight-run speed, Khepera units (8)"
+    )
+    p.add_argument("--run-s", type=positive_float, default=2.5, help="straight-run time, s (2.5)")
+    p.add_argument(
+        "--turn-speed", type=positive_int, default=4, help="turning speed, Khepera units (4)"
+    )
+    p.add_argument("--turn-s", type=positive_float, default=1.5, help="turn time, s (1.5)")
+    p.add_argument(
+        "--no-save", action="store_true", help="print the result, leave the lab file alone"
+    )
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+    add_robot_args(p)
+    p.set_defaults(func=run_odometry, parser=p)
+
+
+def run_odometry(args: argparse.Namespace) -> int:
+    from khepera_hil.connect import check_robot_args, open_robot
+    from khepera_hil.lab import lab_path, write_odometry
+    from khepera_hil.odometry import OdometryConfig, calibrate_odometry
+
+    check_robot_args(args.parser, args)
+    try:
+        config = OdometryConfig(
+            runs=args.runs,
+            turns=args.turns,
+            run_speed=args.speed,
+            run_s=args.run_s,
+            turn_speed=args.turn_speed,
+            turn_s=args.turn_s,
+        )
+    except ValueError as e:
+        args.parser.error(str(e))
+    with open_robot(args, "calibrate-odometry") as robot:
+        result = calibrate_odometry(robot, config)
+    report = result.as_dict()
+    path = lab_path(args.lab)
+    if not args.no_save:
+        write_odometry(path, result.pulse_mm, result.axle_mm, result.pulse_sd_mm, result.axle_sd_mm)
+    report["lab_file"] = None if args.no_save else str(path)
+    if args.json:
+        print(json.dumps(report))
+        return 0
+    print(
+        f"calibrate odometry: pulse {result.pulse_mm:.5f} +- {result.pulse_sd_mm:.5f} mm, "
+        f"axle {result.axle_mm:.2f} +- {result.axle_sd_mm:.2f} mm "
+        f"({report['runs']} runs, {report['turns']} turns)"
+        + ("" if args.no_save else f"; written to {path}")
+    )
+    return 0
 
 
 def _board_args(p: argparse.ArgumentParser) -> None:
