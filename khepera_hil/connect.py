@@ -135,6 +135,42 @@ def require_port(parser: argparse.ArgumentParser, args: argparse.Namespace) -> N
         parser.error(f"say which robot: --port PORT (or port in [robot] of {LAB_FILE})")
 
 
+def robot_description(args: argparse.Namespace) -> dict[str, object]:
+    """What robot and camera the options name, as plain data for a dataset's provenance."""
+    from khepera_hil import __version__
+
+    common = {
+        "khepera_hil_version": __version__,
+        "pulse_mm": args.pulse_mm,
+        "axle_mm": args.axle_mm,
+        "layout": None if args.layout is None else str(args.layout),
+        "arena": args.arena,
+    }
+    if args.emulator:
+        from sim.world_config import load_world
+
+        w, h = args.camera_size
+        robot = load_world(args.emulator).robot
+        return {
+            "robot": "emulator",
+            "world": args.emulator,
+            "world_pulse_mm": robot.pulse_mm,
+            "world_axle_mm": robot.axle_mm,
+            "seed": args.seed,
+            "realism": args.realism,
+            "camera": f"synthetic {w}x{h}",
+            **common,
+        }
+    return {
+        "robot": "hardware",
+        "port": args.port,
+        "baud": args.baud,
+        "camera": args.camera,
+        "intrinsics": None if args.intrinsics is None else str(args.intrinsics),
+        **common,
+    }
+
+
 def check_robot_args(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
     """Fill options from the lab file; refuse contradictory or missing ones with a usage message."""
     apply_lab(parser, args, emulator=bool(args.emulator))

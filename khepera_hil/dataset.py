@@ -3,15 +3,22 @@
 ``collect`` appends a row as soon as an example is measured (and flushes it), so an interrupted
 run loses at most the example in flight; ``resume`` continues such a file without losing or
 repeating rows. ``train`` reads the file back as ``(X, Y)`` arrays for the EKM.
+
+The dataset's provenance (robot, pulse size, world or port, camera, seed, date, version) sits
+beside it in ``NAME.meta.json`` (:func:`metadata_path`), so the CSV stays plain for any reader;
+``train`` copies it into the model's metadata.
 """
 
 from __future__ import annotations
 
 import csv
 import io
+import json
 import math
 import os
+from collections.abc import Mapping
 from dataclasses import astuple, dataclass, fields
+from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
@@ -141,12 +148,41 @@ def dataset_warnings(X: np.ndarray, Y: np.ndarray, neurons: int) -> list[str]:
     return notes
 
 
+def metadata_path(path: str | os.PathLike[str]) -> Path:
+    """The sidecar holding a dataset's provenance: ``data.csv`` -> ``data.meta.json``."""
+    path = Path(path)
+    return path.with_name(path.stem + ".meta.json")
+
+
+def read_metadata(path: str | os.PathLike[str]) -> dict:
+    """The provenance of the dataset at ``path`` ({} if it has none); DatasetError if corrupt."""
+    meta = metadata_path(path)
+    if not meta.exists():
+        return {}
+    try:
+        data = json.loads(meta.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise DatasetError(f"{meta}: cannot read the dataset's metadata ({e})") from e
+    if not isinstance(data, dict):
+        raise DatasetError(f"{meta}: the dataset's metadata must be a JSON object")
+    return data
+
+
+def _write_metadata(path: Path, meta: Mapping[str, object]) -> None:
+    side = metadata_path(path)
+    tmp = side.with_name(side.name + ".tmp")
+    tmp.write_text(json.dumps(meta, indent=2, default=str) + "\n", encoding="utf-8")
+    os.replace(tmp, side)
+
+
 class DatasetWriter:
     """Appends examples to a CSV file, one flushed row each; ``resume`` continues a file.
 
     A new file gets the header. An existing non-empty file is refused unless ``resume=True``
     (continue it: a partial last line from an interrupted write is cut off, complete rows are
     kept and counted) or ``overwrite=True``. ``fsync=True`` also survives power loss.
+    ``metadata`` (the provenance) goes to the sidecar :func:`metadata_path`, stamped with the
+    date; a resumed file keeps its first metadata and lists each resumption's.
     """
 
     def __init__(
@@ -156,6 +192,7 @@ class DatasetWriter:
         *,
         overwrite: bool = False,
         fsync: bool = False,
+        metadata: Mapping[str, object] | None = None,
     ) -> None:
         self.path = Path(path)
         self.fsync = fsync
@@ -172,6 +209,17 @@ class DatasetWriter:
         else:
             self._file = open(self.path, "w", encoding="utf-8", newline="")  # noqa: SIM115 (held open)
             self._write_line(COLUMNS)
+        if metadata is not None:
+            self._record_metadata(dict(metadata), resumed=exists and resume)
+
+    def _record_metadata(self, meta: dict, *, resumed: bool) -> None:
+        meta["created"] = datetime.now(UTC).isoformat(timespec="seconds")
+        if not resumed:
+            _write_metadata(self.path, meta)
+            return
+        first = read_metadata(self.path) or {"note": "no metadata before the first resume"}
+        first.setdefault("resumed", []).append({**meta, "at_example": self.count})
+        _write_metadata(self.path, first)
 
     def _prepare_resume(self) -> None:
         """Check the header, cut a partial last line, count the complete rows."""

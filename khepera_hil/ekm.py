@@ -183,6 +183,8 @@ class ExtendedKohonenMap:
         self.output_units = _names(output_units, out_dim, "", "output_units", default="")
         self.online_eps = float(online_eps)
         self.online_sigma = float(online_sigma)
+        self.provenance: dict[str, Any] = {}
+        """Where the training data came from (the dataset's metadata), saved with the map."""
         self.steps_trained = 0
         self.examples_seen = 0
         self._rng = np.random.default_rng(self.seed)
@@ -561,6 +563,7 @@ class ExtendedKohonenMap:
             "online_eps": self.online_eps,
             "online_sigma": self.online_sigma,
             "normalisation": "(value - offset) / scale, offset = mean, scale = std",
+            "provenance": self.provenance,
         }
 
     def save(self, path: str | os.PathLike[str]) -> Path:
@@ -632,6 +635,7 @@ class ExtendedKohonenMap:
                 online_eps=meta["online_eps"],
                 online_sigma=meta["online_sigma"],
             )
+            ekm.provenance = dict(meta.get("provenance", {}))
         except ModelFileError:
             raise
         except (json.JSONDecodeError, KeyError, TypeError, ValueError, AttributeError) as e:

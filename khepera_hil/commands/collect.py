@@ -60,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from khepera_hil.collect import CollectConfig, arena_of, collect
-    from khepera_hil.connect import check_robot_args, open_robot
+    from khepera_hil.connect import check_robot_args, open_robot, robot_description
     from khepera_hil.dataset import DatasetWriter, count_examples
 
     check_robot_args(args.parser, args)
@@ -72,7 +72,12 @@ def run(args: argparse.Namespace) -> int:
         print(f"collect: {out} already holds {held} examples", file=sys.stderr)
         return 0
     out.parent.mkdir(parents=True, exist_ok=True)
-    with open_robot(args, "collect") as robot, DatasetWriter(out, resume=args.resume) as writer:
+    provenance = {
+        **robot_description(args),
+        "collect": {"n": args.n, "speeds": list(args.speeds), "dt_s": args.dt, "seed": args.seed},
+    }
+    writer = DatasetWriter(out, resume=args.resume, metadata=provenance)
+    with open_robot(args, "collect") as robot, writer:
         config = CollectConfig(
             n=args.n,
             speeds=args.speeds,

@@ -62,10 +62,12 @@ def run(args: argparse.Namespace) -> int:
         OUTPUT_COLUMNS,
         dataset_warnings,
         read_examples,
+        read_metadata,
     )
     from khepera_hil.ekm import ExtendedKohonenMap, stderr_progress
 
     X, Y = read_examples(args.dataset)
+    provenance = read_metadata(args.dataset)  # robot, world or port, camera, seed, date, ...
     order = np.random.default_rng(args.seed).permutation(len(X))
     n_test = round(args.holdout * len(X))
     if n_test and len(X) - n_test < 2:
@@ -88,6 +90,7 @@ def run(args: argparse.Namespace) -> int:
     )
     print(f"training a {rows}x{cols} map on {len(train)} examples", file=sys.stderr)
     ekm.fit(X[train], Y[train], steps=args.steps, progress=stderr_progress("training"))
+    ekm.provenance = {"dataset": str(args.dataset), "examples": len(X), **provenance}
     ekm.save(args.out)
     quality = ekm.quality(X[train], Y[train])
     print(f"model: {args.out} ({ekm.steps_trained} steps, seed {args.seed})")
