@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from khepera_hil.stats import bootstrap_interval, compare_paired, wilson_interval
-from khepera_hil.trials import Trial
+from khepera_hil.trials import FollowTrial, Trial
 
 SUCCESS_MM = 15.0
 """A run succeeded when it ended within this of the target (Figure 6's criterion)."""
@@ -212,4 +212,82 @@ def summarise(
         conditions={n: condition_summary(by[n]) for n in conditions if n in by},
         baselines={n: condition_summary(by[n]) for n in baselines if n in by},
         comparisons=[compare(by[c.a], by[c.b], c) for c in comparisons if {c.a, c.b} <= by.keys()],
+    )
+
+
+@dataclass(frozen=True)
+class FollowStats:
+    """Light following from shadowed starts over every seed: reach share with its interval."""
+
+    reach_share: float
+    reach_share_ci95: list[float | None]
+    """Wilson interval of the pooled share of starts that reached the lamp."""
+    median_steps: float | None
+    """Over the starts that reached the lamp; bootstrap interval in ``median_steps_ci95``."""
+    median_steps_ci95: list[float | None]
+    collisions: int
+    starts_with_collision: int
+    n: int
+    per_seed: dict[str, float]
+    """Each seed's reach share."""
+
+
+def follow_summary(rows: Sequence[FollowTrial]) -> FollowStats:
+    """Pooled reach share (Wilson), median steps of the reaching starts (bootstrap), per seed."""
+    if not rows:
+        raise ValueError("a light-following summary needs at least one start")
+    reached = [r for r in rows if r.reached]
+    by_seed: dict[int, list[FollowTrial]] = {}
+    for r in rows:
+        by_seed.setdefault(r.seed, []).append(r)
+    steps = [r.steps for r in reached]
+    return FollowStats(
+        reach_share=len(reached) / len(rows),
+        reach_share_ci95=_interval(wilson_interval(len(reached), len(rows))),
+        median_steps=float(np.median(steps)) if steps else None,
+        median_steps_ci95=_interval(bootstrap_interval(steps)),
+        collisions=int(sum(r.collisions for r in rows)),
+        starts_with_collision=sum(1 for r in rows if r.collisions),
+        n=len(rows),
+        per_seed={str(k): sum(r.reached for r in v) / len(v) for k, v in sorted(by_seed.items())},
+    )
+
+
+@dataclass(frozen=True)
+class FollowComparison:
+    """Two light-following variants from the same starts: reach shares and how sure."""
+
+    a: str
+    b: str
+    question: str
+    starts: int
+    reach_a: float | None
+    reach_b: float | None
+    reach_difference_ci95: list[float | None]
+    """Paired bootstrap of share(a) - share(b)."""
+    only_a: int
+    only_b: int
+    mcnemar_p: float | None
+
+
+def compare_follow(
+    a: Sequence[FollowTrial], b: Sequence[FollowTrial], question: str
+) -> FollowComparison:
+    """McNemar and a paired bootstrap over the (seed, value, start) both variants ran."""
+    b_by = {(r.seed, r.value, r.start): r for r in b}
+    pairs = [(r, b_by[k]) for r in a if (k := (r.seed, r.value, r.start)) in b_by]
+    if not pairs:
+        raise ValueError(f"{question}: no shared starts to compare")
+    s = compare_paired([x.reached for x, _ in pairs], [y.reached for _, y in pairs])
+    return FollowComparison(
+        a=a[0].part,
+        b=b[0].part,
+        question=question,
+        starts=s.n,
+        reach_a=_rounded(s.share_a),
+        reach_b=_rounded(s.share_b),
+        reach_difference_ci95=_interval(s.difference_ci95),
+        only_a=s.only_a,
+        only_b=s.only_b,
+        mcnemar_p=_rounded(s.p_value, 6),
     )

@@ -6,10 +6,12 @@ from khepera_hil.summary import (
     ARRIVED_OFF,
     Comparison,
     compare,
+    compare_follow,
     condition_summary,
+    follow_summary,
     summarise,
 )
-from khepera_hil.trials import Trial
+from khepera_hil.trials import FollowTrial, Trial
 
 
 def trial(seed, pair, error_mm, condition="camera", steps=20, path_mm=330.0, reason="arrived"):
@@ -78,3 +80,21 @@ def test_summarise_groups_conditions_baselines_and_available_comparisons():
     out = summarise(rows, ["camera", "blind"], ["analytic"])
     assert list(out.conditions) == ["camera"] and list(out.baselines) == ["analytic"]
     assert [c.b for c in out.comparisons] == ["analytic"]
+
+
+def follow(seed, start, reached, part="obstacles", steps=40, collisions=0):
+    return FollowTrial(seed, part, start, 0.0, 0.0, 0.0, reached, steps, collisions)
+
+
+def test_follow_summary_pools_seeds_and_compare_follow_pairs_starts():
+    a = [follow(s, i, i < 9, steps=30 + i) for s in (0, 1) for i in range(10)]
+    plain = "obstacles_without_avoidance"
+    b = [follow(s, i, i < 6, plain, collisions=1) for s in (0, 1) for i in range(10)]
+    s = follow_summary(a)
+    assert s.reach_share == pytest.approx(0.9) and s.per_seed == {"0": 0.9, "1": 0.9}
+    assert s.median_steps == 34.0 and s.n == 20
+    assert s.reach_share_ci95[0] < 0.9 < s.reach_share_ci95[1]
+    c = compare_follow(a, b, "avoidance vs none")
+    assert (c.starts, c.only_a, c.only_b) == (20, 6, 0)
+    assert c.mcnemar_p == pytest.approx(2 / 2**6, abs=1e-6)
+    assert follow_summary(b).starts_with_collision == 20
