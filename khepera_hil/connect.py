@@ -21,11 +21,9 @@ from khepera_hil.recording import Recorder, add_recording_args
 from khepera_hil.rig import Rig
 
 if TYPE_CHECKING:
-    from khepera_hil.robot import FrameSource
-    from sim.camera import CameraConfig, SyntheticCamera
+    from sim.camera import CameraConfig
     from sim.realism import Realism
     from sim.world_config import WorldConfig
-    from vision.calibration import Intrinsics
     from vision.markers import MarkerLayout
 
 DEFAULT_WORLD = "default"
@@ -218,6 +216,8 @@ def emulated_rig(
     from drivers.khepera import Khepera
     from sim.camera import CameraConfig, SyntheticCamera
     from sim.emulator import Emulator
+    from sim.lab_calibration import tracker_intrinsics
+    from sim.lab_camera import lab_source
     from sim.world import World
     from sim.world_config import load_world
     from vision.markers import MarkerLayout
@@ -263,27 +263,6 @@ def emulated_rig(
                 world=world,
                 on_close=(emulator.close,),
             )
-
-
-def lab_source(camera: SyntheticCamera, realism: Realism, seed: int, **kw: bool) -> FrameSource:
-    """The synthetic camera as ``realism`` says a lab camera behaves (itself when ideal)."""
-    from sim.lab_camera import LabCamera
-
-    if realism.camera_fps is None and realism.jpeg_quality is None and realism.exposure_s is None:
-        return camera
-    return LabCamera(camera, realism, seed=seed, **kw)
-
-
-def tracker_intrinsics(camera: SyntheticCamera, realism: Realism, seed: int) -> Intrinsics:
-    """The intrinsics a tracker of this camera uses: estimated from board views like a lab's
-    when ``realism`` says so, else the camera's true ones."""
-    from sim.lab_calibration import estimated_intrinsics
-    from vision.calibration import Intrinsics
-
-    if realism.estimated_intrinsics:
-        return estimated_intrinsics(camera, realism.jpeg_quality, seed)
-    w, h = camera.image_size
-    return Intrinsics(camera.camera_matrix, camera.dist_coeffs, w, h)
 
 
 def _emulated_from_args(args: argparse.Namespace, recorder: Recorder) -> Rig:

@@ -13,6 +13,7 @@ import functools
 from sim.board_views import render_board_views
 from sim.camera import CameraConfig, SyntheticCamera
 from sim.lab_camera import jpeg_roundtrip
+from sim.realism import Realism
 from vision.calibration import BoardSpec, CharucoCalibrator, Intrinsics
 
 BOARD_VIEWS = 12
@@ -36,3 +37,12 @@ def _estimate(config: CameraConfig, jpeg_quality: int | None, seed: int) -> Intr
             image = jpeg_roundtrip(image, jpeg_quality)
         calibrator.add(image)
     return calibrator.calibrate().intrinsics
+
+
+def tracker_intrinsics(camera: SyntheticCamera, realism: Realism, seed: int) -> Intrinsics:
+    """The intrinsics a tracker of this camera uses: estimated from board views like a lab's
+    when ``realism`` says so, else the camera's true ones."""
+    if realism.estimated_intrinsics:
+        return estimated_intrinsics(camera, realism.jpeg_quality, seed)
+    w, h = camera.image_size
+    return Intrinsics(camera.camera_matrix, camera.dist_coeffs, w, h)

@@ -121,3 +121,12 @@ def jpeg_roundtrip(image: np.ndarray, quality: int) -> np.ndarray:
     if not ok:
         raise CameraError("JPEG encoding failed")
     return cv2.imdecode(buf, cv2.IMREAD_COLOR)
+
+
+def lab_source(
+    camera: SyntheticCamera, realism: Realism, seed: int, *, jpeg: bool = True
+) -> FrameSource:
+    """The synthetic camera as ``realism`` says a lab camera behaves (itself when ideal)."""
+    if realism.camera_fps is None and realism.jpeg_quality is None and realism.exposure_s is None:
+        return camera
+    return LabCamera(camera, realism, seed=seed, jpeg=jpeg)

@@ -4,7 +4,10 @@
 ``http://127.0.0.1:PORT/stream.mjpg`` (``multipart/x-mixed-replace`` JPEG parts, which
 ``cv2.VideoCapture`` and browsers read), ``/frame.jpg`` (one fresh frame) and ``/`` (a page
 showing the stream). Frames are rendered on demand, at most ``fps`` a second, and shared by all
-clients: nothing is rendered while nobody watches.
+clients: nothing is rendered while nobody watches. A frame older than one frame period is never
+served again (a client that starts watching after a pause gets a new frame, not the one left from
+before). Each part says when its frame was exposed (``X-Timestamp``, camera clock) and how old it
+is as it leaves (``X-Frame-Age``, seconds), so a client on another clock can tell its exposure.
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 
 import cv2
 
+from khepera_hil.clock import Clock
 from khepera_hil.robot import CameraError, FrameDropped, FrameSource
 
 log = logging.getLogger(__name__)
@@ -31,20 +35,34 @@ class _Frames:
     """The latest JPEG and its number, re-rendered when a client wants a newer one and it is due."""
 
     def __init__(
-        self, camera: FrameSource, fps: float, quality: int, stop: threading.Event
+        self,
+        camera: FrameSource,
+        fps: float,
+        quality: int,
+        stop: threading.Event,
+        clock: Clock | None = None,
     ) -> None:
         self.camera, self.period_s, self.quality, self.stop = camera, 1.0 / fps, quality, stop
+        self.clock = clock
         self._lock = threading.Lock()
         self._seq = -1
         self._jpeg = b""
         self._t_s = 0.0  # the frame's own time stamp (camera clock)
         self._rendered_at = -float("inf")  # monotonic
+        self._delivered_at = -float("inf")  # monotonic, when the camera handed it over
+
+    def age_s(self, t_s: float) -> float:
+        """How old the frame exposed at ``t_s`` is now (camera clock; else time since delivery)."""
+        if self.clock is not None:
+            return max(0.0, self.clock.now() - t_s)
+        return max(0.0, time.monotonic() - self._delivered_at)
 
     def next_after(self, seen: int) -> tuple[int, bytes, float]:
         """A frame newer than ``seen``: someone else's if there is one, else render when due."""
         while not self.stop.is_set():
             with self._lock:
-                if self._seq > seen:
+                fresh = time.monotonic() - self._delivered_at <= self.period_s
+                if self._seq > seen and fresh:
                     return self._seq, self._jpeg, self._t_s
                 wait_s = self._rendered_at + self.period_s - time.monotonic()
                 if wait_s <= 0 and self._render():
@@ -70,13 +88,15 @@ class _Frames:
             raise CameraError("JPEG encoding failed")
         self._seq += 1
         self._jpeg, self._t_s = buf.tobytes(), frame.t_s
+        self._delivered_at = time.monotonic()
         return True
 
 
 class MjpegServer:
     """An HTTP server thread streaming ``camera`` as MJPEG on ``host:port`` (0 = any free port).
 
-    ``fps`` caps the render rate; None takes the camera's ``config.fps`` (else 15)."""
+    ``fps`` caps the render rate; None takes the camera's ``config.fps`` (else 15). ``clock``
+    is the camera's clock (the frames' ``t_s``), for the ``X-Frame-Age`` of each part."""
 
     def __init__(
         self,
@@ -85,6 +105,7 @@ class MjpegServer:
         host: str = "127.0.0.1",
         fps: float | None = None,
         quality: int = 90,
+        clock: Clock | None = None,
     ) -> None:
         if fps is None:  # the camera's own rate when it has one (SyntheticCamera.config.fps)
             fps = float(getattr(getattr(camera, "config", None), "fps", DEFAULT_FPS))
@@ -93,7 +114,7 @@ class MjpegServer:
         if not 1 <= quality <= 100:
             raise ValueError(f"JPEG quality must be 1..100, got {quality}")
         self._stop = threading.Event()
-        frames = _Frames(camera, fps, quality, self._stop)
+        frames = _Frames(camera, fps, quality, self._stop, clock)
         try:
             self._httpd = ThreadingHTTPServer((host, port), _handler(frames))
         except OSError as e:
@@ -167,7 +188,8 @@ def _handler(frames: _Frames) -> type[BaseHTTPRequestHandler]:
                 seen, jpeg, t_s = frames.next_after(seen)
                 head = (
                     f"--{BOUNDARY}\r\nContent-Type: image/jpeg\r\n"
-                    f"Content-Length: {len(jpeg)}\r\nX-Timestamp: {t_s:.6f}\r\n\r\n"
+                    f"Content-Length: {len(jpeg)}\r\nX-Timestamp: {t_s:.6f}\r\n"
+                    f"X-Frame-Age: {frames.age_s(t_s):.6f}\r\n\r\n"
                 )
                 self.wfile.write(head.encode("ascii") + jpeg + b"\r\n")
                 self.wfile.flush()
@@ -178,6 +200,7 @@ def _handler(frames: _Frames) -> type[BaseHTTPRequestHandler]:
             self.send_header("Content-Type", "image/jpeg")
             self.send_header("Content-Length", str(len(jpeg)))
             self.send_header("X-Timestamp", f"{t_s:.6f}")
+            self.send_header("X-Frame-Age", f"{frames.age_s(t_s):.6f}")
             self.send_header("Cache-Control", "no-cache, no-store")
             self.end_headers()
             self.wfile.write(jpeg)

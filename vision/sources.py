@@ -1,7 +1,8 @@
 """Camera sources behind one interface: OpenCV ``VideoCapture`` and image files.
 
 :func:`open_source` takes what a user types after ``--camera``: a device index (``0``), a video
-file, a stream URL (``http://127.0.0.1:8080/stream.mjpg``, ``rtsp://...``), a folder of images
+file, a stream URL (``http://127.0.0.1:8080/stream.mjpg``, ``rtsp://...``; HTTP MJPEG streams and
+snapshot URLs go to :class:`~vision.http_camera.HttpCamera`), a folder of images
 or a glob (``shots/*.png``). A camera that is gone raises :class:`CameraError`; a frame that
 could not be read raises :class:`FrameDropped` — a frame is never silently repeated. A live
 camera always gives its newest frame, never one that waited in a buffer.
@@ -221,6 +222,8 @@ def open_source(spec: str | Sequence[str], *, clock: Clock | None = None) -> Fra
     text = spec.strip()
     if text.isdigit():
         return VideoCaptureSource(int(text), clock=clock)
+    if text.startswith(("http://", "https://")):
+        return _http_camera(text, clock)
     if "://" in text:
         return VideoCaptureSource(text, clock=clock)
     path = Path(text)
@@ -238,6 +241,17 @@ def open_source(spec: str | Sequence[str], *, clock: Clock | None = None) -> Fra
     raise CameraError(
         f"no camera {text!r}: give a device index (0), a video file, a URL, a folder or a glob"
     )
+
+
+def _http_camera(url: str, clock: Clock | None) -> FrameSource:
+    """An MJPEG stream or snapshot URL read by :class:`HttpCamera` (frames stamped with their
+    exposure time); any other HTTP video through OpenCV."""
+    from vision.http_camera import HttpCamera, NotAnImageStream
+
+    try:
+        return HttpCamera(url, clock=clock)
+    except NotAnImageStream:
+        return VideoCaptureSource(url, clock=clock)
 
 
 @contextmanager

@@ -6,12 +6,13 @@ import argparse
 import signal
 import sys
 import threading
+from typing import TYPE_CHECKING
 
 from drivers.protocol import BAUD_RATES
 from khepera_hil.argtypes import ranged
 
-ROBOT_BAUD = 9600
-"""An emulated robot is in mode 1, as a Khepera is after power-on with the factory jumpers."""
+if TYPE_CHECKING:
+    from sim.served import ServedLab
 
 MAX_TIME_SCALE = 1000.0
 """Faster than this, one wall-clock hiccup is minutes of world time: no host keeps up."""
@@ -72,9 +73,20 @@ def register(subparsers) -> None:
     p.add_argument(
         "--firmware-delay",
         type=firmware_delay,
-        default=0.0,
+        default=None,
         metavar="S",
-        help="seconds the robot takes before answering (default 0)",
+        help="seconds the robot takes before answering (default: the realism's, 0 for none)",
+    )
+    p.add_argument(
+        "--realism",
+        choices=("none", "lab"),
+        default=None,
+        help=(
+            "how imperfect the emulated lab is: none (ideal) or lab (camera 30 fps ~100 ms late "
+            "with jitter and 1%% drops, JPEG, motion blur, motor lag, wheel gain errors, the line "
+            "paced at 9600 baud with 3 ms firmware delay; --camera-intrinsics then writes "
+            "intrinsics estimated from board views); default: the world file's [realism]"
+        ),
     )
     p.add_argument(
         "--camera-port",
@@ -88,8 +100,9 @@ def register(subparsers) -> None:
         metavar="FILE",
         default=None,
         help=(
-            "with --camera-port: write the synthetic camera's true intrinsics (OpenCV "
-            "FileStorage .yaml/.json) for `track --intrinsics FILE` in another process"
+            "with --camera-port: write the camera's intrinsics (OpenCV FileStorage .yaml/.json) "
+            "for `track --intrinsics FILE` in another process: the true ones, or under "
+            "--realism lab those a lab would have estimated"
         ),
     )
     p.add_argument(
@@ -103,29 +116,25 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from khepera_hil.clock import WallClock
-    from sim.emulator import Emulator
-    from sim.world import World
+    from sim.served import serve_lab
 
     faults, config = _checked(args)
-    world = World(config, WallClock(scale=args.time_scale))
     stop = _stop_on_signals()
-    with Emulator(
-        world,
+    with serve_lab(
+        config,
+        time_scale=args.time_scale,
+        camera_port=args.camera_port,
         baud=args.baud,
-        robot_baud=args.baud or ROBOT_BAUD,
         firmware_delay_s=args.firmware_delay,
         faults=faults,
-    ) as emu:
-        camera = _serve_camera(world, args) if args.camera_port is not None else None
-        try:
-            print(emu.port, flush=True)
-            _describe(args, emu.port, camera.url if camera is not None else None)
-            while not stop.wait(0.2):
-                pass
-        finally:
-            if camera is not None:
-                camera.close()
+    ) as lab:
+        emu = lab.emulator
+        if args.camera_intrinsics is not None and lab.intrinsics is not None:
+            lab.intrinsics.save(args.camera_intrinsics)
+        print(emu.port, flush=True)
+        _describe(args, lab)
+        while not stop.wait(0.2):
+            pass
     print(f"khepera-hil emulate: stopped ({stop.reason}); motors stopped", file=sys.stderr)
     if faults.active:
         print(f"khepera-hil emulate: faults injected: {dict(emu.faults.counts)}", file=sys.stderr)
@@ -147,9 +156,14 @@ def _checked(args: argparse.Namespace):
     except FaultSpecError as e:
         parser.error(f"--fault: {e}")
     try:
-        return faults, load_world(args.world)
+        config = load_world(args.world)
     except (ValueError, OSError) as e:
         parser.error(f"--world: {e}")
+    if args.realism is not None:
+        from sim.realism import realism_named
+
+        config = config.with_changes(realism=realism_named(args.realism))
+    return faults, config
 
 
 class _StopEvent(threading.Event):
@@ -180,24 +194,10 @@ def _check_intrinsics_path(parser: argparse.ArgumentParser, args: argparse.Names
         parser.error(f"--camera-intrinsics must end in one of {FILE_SUFFIXES}")
 
 
-def _serve_camera(world, args: argparse.Namespace):
-    """The synthetic camera (markers at the world's arena corners) as MJPEG on 127.0.0.1:PORT
-    (0: any free port); its true intrinsics written to --camera-intrinsics if given."""
-    from sim.camera import SyntheticCamera
-    from sim.mjpeg import MjpegServer
-    from vision.calibration import Intrinsics
-    from vision.markers import MarkerLayout
-
-    arena = f"{world.config.arena_w_mm:g}x{world.config.arena_h_mm:g}"
-    camera = SyntheticCamera(world, layout=MarkerLayout().with_arena(arena))
-    if args.camera_intrinsics is not None:
-        k, d = camera.camera_matrix, camera.dist_coeffs
-        Intrinsics(k, d, *camera.image_size).save(args.camera_intrinsics)
-    return MjpegServer(camera, args.camera_port)
-
-
-def _describe(args: argparse.Namespace, port: str, camera_url: str | None) -> None:
-    pacing = f"{args.baud} baud, paced" if args.baud else f"{ROBOT_BAUD} baud, no pacing"
+def _describe(args: argparse.Namespace, lab: ServedLab) -> None:
+    port, realism = lab.port, lab.world.config.realism
+    paced = lab.emulator.baud
+    pacing = f"{paced / args.time_scale:g} baud, paced" if paced else "9600 baud, no pacing"
     faults = f", faults {args.fault}" if args.fault else ""
     print(
         f"khepera-hil emulate: serving on {port} ({pacing}, time x{args.time_scale:g}{faults}); "
@@ -205,6 +205,9 @@ def _describe(args: argparse.Namespace, port: str, camera_url: str | None) -> No
         file=sys.stderr,
         flush=True,
     )
+    if not realism.ideal:
+        print(f"khepera-hil emulate: realism {realism.describe()}", file=sys.stderr, flush=True)
+    camera_url = lab.server.url if lab.server is not None else None
     if camera_url:
         print(f"khepera-hil emulate: camera at {camera_url}", file=sys.stderr, flush=True)
     if args.camera_intrinsics:
