@@ -32,6 +32,8 @@ from sim.camera_raster import (
     thick_segment,
     warp_texture,
 )
+from sim.camera_scene import FrameCache, Sprite, full_frame
+from sim.camera_sensor import NoisePool, fresh_noise
 from sim.camera_textures import (
     PAPER_BLACK,
     PAPER_WHITE,
@@ -89,6 +91,9 @@ class SyntheticCamera(FrameSource):
             self._model = CameraModel.build(config, self.layout)
             self._static: np.ndarray | None = None
             self._static_key: bytes | None = None
+            self._frames = FrameCache(self._model)
+            self._noise: NoisePool | None = None
+            self._target: tuple[Point, Patch | None] | None = None
 
     def bump(
         self,
@@ -173,23 +178,26 @@ class SyntheticCamera(FrameSource):
         exposure_s: float | None = None,
         lamps: Sequence[Point] | None = None,
     ) -> np.ndarray:
-        """One BGR frame with the robot (None: absent) and target; lamps default to the world's."""
+        """One BGR frame with the robot (None: absent) and target; lamps default to the world's.
+
+        With ``config.cached`` only what changed since the last frame is redrawn (the pixels
+        are the same as a full render's) and the noise comes from a pool drawn once."""
         with self._lock:
-            m, cfg = self._model, self.config
-            canvas = self._static_layer().copy()
-            if target is not None:
-                self._composite(canvas, self._floor_card(self.layout.target_id, target))
+            cfg = self.config
             if lamps is None:
                 lamps = self.world.lamp_positions() if self.world is not None else []
-            for lamp in lamps:
-                self._draw_lamp(canvas, lamp)
+            sprites = [self._target_sprite(target)] if target is not None else []
+            sprites += [self._lamp_sprite(lamp) for lamp in lamps]
             if robot is not None:
                 exposure = cfg.exposure_s if exposure_s is None else exposure_s
-                self._composite(
-                    canvas, self._robot_patch(self._exposure_poses(robot, velocity, exposure))
-                )
-            image = m.lens(canvas)
-            image = self._add_noise(image, self._count)
+                sprites.append(self._robot_sprite(self._exposure_poses(robot, velocity, exposure)))
+            drawn = [s for s in sprites if s is not None]
+            background, key = self._static_layer()
+            if cfg.cached:
+                image = self._pool().add(self._frames.frame(background, key, drawn), self._count)
+            else:
+                image = full_frame(self._model, background, drawn)
+                image = fresh_noise(image, cfg.noise_sigma, cfg.seed, self._count)
             self._count += 1
             return image
 
@@ -228,20 +236,36 @@ class SyntheticCamera(FrameSource):
             canvas = np.clip(canvas * m.gain[..., None], 0, 255).astype(np.uint8)
             image = m.lens(canvas)
             if noise:
-                image = self._add_noise(image, self._count)
+                image = fresh_noise(image, self.config.noise_sigma, self.config.seed, self._count)
                 self._count += 1
             return image
 
     # -- layers ------------------------------------------------------------------------------
 
-    def _static_layer(self) -> np.ndarray:
-        """Floor, corner markers and obstacles with lighting, cached until obstacles change."""
+    def _static_layer(self) -> tuple[np.ndarray, bytes]:
+        """Floor, corner markers and obstacles with lighting, cached until obstacles change;
+        and the key it was built for."""
         outlines = self.world.obstacle_outlines() if self.world is not None else []
         key = b"|".join(np.ascontiguousarray(o, dtype=np.float64).tobytes() for o in outlines)
         if self._static is None or key != self._static_key:
             self._static = self._build_static(outlines)
             self._static_key = key
-        return self._static
+        return self._static, key
+
+    def _pool(self) -> NoisePool:
+        cfg = self.config
+        if self._noise is None:
+            self._noise = NoisePool(cfg.height_px, cfg.width_px, cfg.noise_sigma, cfg.seed)
+        return self._noise
+
+    def _target_sprite(self, target: Point) -> Sprite | None:
+        """The target card on the floor; its patch is kept while the target stays put."""
+        if self._target is None or self._target[0] != target:
+            self._target = (target, self._floor_card(self.layout.target_id, target))
+        patch = self._target[1]
+        if patch is None:
+            return None
+        return Sprite(("target", target), patch.roi, lambda c: self._composite(c, patch))
 
     def _build_static(self, outlines: Sequence[np.ndarray]) -> np.ndarray:
         m = self._model
@@ -284,19 +308,23 @@ class SyntheticCamera(FrameSource):
         layer = self._warp_card(marker_id, centre, math.pi / 2, 0.0, roi)
         return downsample(Patch(roi, layer), self.config.supersample)
 
-    def _robot_patch(self, poses: Sequence[Pose]) -> Patch | None:
+    def _robot_sprite(self, poses: Sequence[Pose]) -> Sprite | None:
         """The robot (body cylinder, marker card on top) averaged over the poses it passes
         through during the exposure: that average is its motion blur."""
         outlines = [self._robot_outline(p) for p in poses]
         roi = self._model.canvas_roi(np.vstack([np.vstack(o) for o in outlines]))
         if roi is None:
             return None
-        s = self.config.supersample
-        acc = np.zeros(((roi[3] - roi[1]) * s, (roi[2] - roi[0]) * s, 4), np.float32)
-        for pose, (base, top, _) in zip(poses, outlines, strict=True):
-            acc += self._robot_layer(pose, base, top, roi)
-        acc /= len(poses)
-        return downsample(Patch(roi, acc), s)
+
+        def draw(canvas: np.ndarray) -> None:
+            s = self.config.supersample
+            acc = np.zeros(((roi[3] - roi[1]) * s, (roi[2] - roi[0]) * s, 4), np.float32)
+            for pose, (base, top, _) in zip(poses, outlines, strict=True):
+                acc += self._robot_layer(pose, base, top, roi)
+            acc /= len(poses)
+            self._composite(canvas, downsample(Patch(roi, acc), s))
+
+        return Sprite(("robot", tuple(poses)), roi, draw)
 
     def _robot_outline(self, pose: Pose) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Canvas pixels of the body's floor circle, its top circle and the top card's corners."""
@@ -318,14 +346,18 @@ class SyntheticCamera(FrameSource):
         layer = self._warp_card(
             self.layout.robot_id, pose.point, pose.theta_rad, self.layout.robot_height_mm, roi
         )
-        layer += body.astype(np.float32) * (1.0 - layer[..., 3:] / 255.0)
+        under = body.astype(np.float32)  # the body, seen where the card lets it through
+        through = 1.0 - layer[..., 3] / 255.0
+        for c in range(4):  # channel by channel: a broadcast over 4 channels is much slower
+            under[..., c] *= through
+        layer += under
         return layer
 
     def _composite(self, canvas: np.ndarray, patch: Patch | None, *, lit: bool = True) -> None:
         """Lay a patch over the canvas ("over" operator), lit by the uneven light."""
         composite(canvas, patch, self._model.gain if lit else None)
 
-    def _draw_lamp(self, canvas: np.ndarray, lamp: Point) -> None:
+    def _lamp_sprite(self, lamp: Point) -> Sprite | None:
         """A lamp: a bright glow on the floor (placed to the pixel) around a near-white bulb."""
         m = self._model
         centre, edge = m.to_canvas(
@@ -336,11 +368,18 @@ class SyntheticCamera(FrameSource):
         cx, cy = round(centre[0]), round(centre[1])
         w, h = m.canvas_size
         x0, y0, x1, y1 = max(cx - r, 0), max(cy - r, 0), min(cx + r + 1, w), min(cy + r + 1, h)
-        if x1 > x0 and y1 > y0:
-            part = spot[y0 - cy + r : y1 - cy + r, x0 - cx + r : x1 - cx + r]
-            canvas[y0:y1, x0:x1] = cv2.add(canvas[y0:y1, x0:x1], part)
-        bulb = disc_outline(lamp.x_mm, lamp.y_mm, LAMP_RADIUS_MM)
-        fill(canvas, m.to_canvas(bulb, 0.0), LAMP_BGR)
+        bulb = m.to_canvas(disc_outline(lamp.x_mm, lamp.y_mm, LAMP_RADIUS_MM), 0.0)
+        roi = m.canvas_roi(np.vstack([bulb, [[x0, y0], [x1 - 1, y1 - 1]]]))
+        if roi is None:
+            return None
+
+        def draw(canvas: np.ndarray) -> None:
+            if x1 > x0 and y1 > y0:
+                part = spot[y0 - cy + r : y1 - cy + r, x0 - cx + r : x1 - cx + r]
+                canvas[y0:y1, x0:x1] = cv2.add(canvas[y0:y1, x0:x1], part)
+            fill(canvas, bulb, LAMP_BGR)
+
+        return Sprite(("lamp", lamp), roi, draw)
 
     def _draw_obstacle(self, canvas: np.ndarray, outline: np.ndarray) -> None:
         """An obstacle: its floor outline extruded to obstacle_height_mm, sides then top."""
@@ -391,18 +430,6 @@ class SyntheticCamera(FrameSource):
             np.array([[robot.x_mm, robot.y_mm], [robot.x_mm + 1.0, robot.y_mm]]), z
         )
         return float(np.hypot(*(b - a)))
-
-    def _add_noise(self, image: np.ndarray, n: int) -> np.ndarray:
-        """Gaussian luminance noise (the same in B, G and R, so a grey image sees exactly
-        noise_sigma), seeded by (config seed, frame number): reproducible."""
-        sigma = self.config.noise_sigma
-        if sigma <= 0:
-            return image
-        seed = int(np.random.SeedSequence([self.config.seed, n]).generate_state(1)[0] & 0x7FFFFFFF)
-        cv2.setRNGSeed(seed)
-        noise = np.empty(image.shape[:2], np.int16)
-        cv2.randn(noise, 0.0, float(sigma))
-        return cv2.add(image, cv2.merge([noise, noise, noise]), dtype=cv2.CV_8U)
 
 
 def _check_arena(world: World, layout: MarkerLayout) -> None:

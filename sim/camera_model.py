@@ -19,6 +19,9 @@ from vision.markers import MarkerLayout, card_side_mm
 Roi = tuple[int, int, int, int]
 """A box of pixels: x0, y0, x1, y1 (exclusive)."""
 
+LENS_TILE_PX = 8
+"""Image tiles over which the lens remap's reach is summarised, to find what a change touches."""
+
 
 @dataclass(frozen=True)
 class CameraConfig:
@@ -44,6 +47,7 @@ class CameraConfig:
     fps: float = 30.0
     obstacle_height_mm: float = 50.0
     supersample: int = 4
+    cached: bool = True  # redo only what moved, pooled noise; False: today's full render
 
     def __post_init__(self) -> None:
         checks = {
@@ -80,6 +84,7 @@ class CameraModel:
     map1: np.ndarray
     map2: np.ndarray
     gain: np.ndarray  # (h, w) float32 lighting on the canvas
+    tiles: np.ndarray  # (4, th, tw): canvas x0, x1, y0, y1 each LENS_TILE_PX output tile reads
 
     @classmethod
     def build(cls, cfg: CameraConfig, layout: MarkerLayout) -> CameraModel:
@@ -89,13 +94,12 @@ class CameraModel:
         dist = np.array([cfg.k1, cfg.k2, 0.0, 0.0, 0.0])
         focal = cfg.focal_px or _fit_focal(cfg, layout, rvec, tvec, dist)
         k = intrinsic_matrix(cfg.width_px, cfg.height_px, focal)
-        origin, size, map1, map2 = _distortion_maps(
+        origin, size, map1, map2, tiles = _distortion_maps(
             cfg.width_px, cfg.height_px, focal, cfg.k1, cfg.k2
         )
         gain = _lighting(cfg, k, origin, size)
-        return cls(
-            k, dist, rvec.reshape(3), tvec.reshape(3), rotation, origin, size, map1, map2, gain
-        )
+        r, t = rvec.reshape(3), tvec.reshape(3)
+        return cls(k, dist, r, t, rotation, origin, size, map1, map2, gain, tiles)
 
     def plane_to_canvas(self, z_mm: float) -> np.ndarray:
         """Homography from (x_mm, y_mm) on the plane at height z_mm to undistorted canvas pixels."""
@@ -122,6 +126,35 @@ class CameraModel:
         """The whole canvas seen through the lens: the camera's image."""
         return cv2.remap(
             canvas, self.map1, self.map2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
+        )
+
+    def image_window(self, canvas_roi: Roi) -> Roi | None:
+        """The box of image pixels that may see any canvas pixel of ``canvas_roi`` (whole lens
+        tiles, so never too small), or None when the image sees none of it."""
+        x0, y0, x1, y1 = canvas_roi
+        tx0, tx1, ty0, ty1 = self.tiles
+        rows, cols = np.nonzero((tx1 >= x0) & (tx0 < x1) & (ty1 >= y0) & (ty0 < y1))
+        if len(rows) == 0:
+            return None
+        h, w = self.map1.shape[:2]
+        t = LENS_TILE_PX
+        return (
+            int(cols.min()) * t,
+            int(rows.min()) * t,
+            min(w, (int(cols.max()) + 1) * t),
+            min(h, (int(rows.max()) + 1) * t),
+        )
+
+    def lens_window(self, canvas: np.ndarray, image: np.ndarray, window: Roi) -> None:
+        """Redo ``window`` of ``image`` from the canvas through the lens, exactly as
+        :meth:`lens` would (the remap is per pixel)."""
+        x0, y0, x1, y1 = window
+        image[y0:y1, x0:x1] = cv2.remap(
+            canvas,
+            self.map1[y0:y1, x0:x1],
+            self.map2[y0:y1, x0:x1],
+            cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_REPLICATE,
         )
 
 
@@ -181,9 +214,10 @@ def _fit_focal(
 @functools.lru_cache(maxsize=4)
 def _distortion_maps(
     width_px: int, height_px: int, focal_px: float, k1: float, k2: float
-) -> tuple[tuple[int, int], tuple[int, int], np.ndarray, np.ndarray]:
+) -> tuple[tuple[int, int], tuple[int, int], np.ndarray, np.ndarray, np.ndarray]:
     """The lens as a remap: for every output (distorted) pixel, the undistorted canvas pixel it
-    sees; with the canvas origin and size that cover them all. Cached: it takes a while."""
+    sees; with the canvas origin and size that cover them all, and each output tile's reach on
+    the canvas. Cached: it takes a while."""
     k = intrinsic_matrix(width_px, height_px, focal_px)
     xs, ys = np.meshgrid(
         np.arange(width_px, dtype=np.float64), np.arange(height_px, dtype=np.float64)
@@ -199,10 +233,25 @@ def _distortion_maps(
     size = (math.ceil(mapx.max()) - ox + 3, math.ceil(mapy.max()) - oy + 3)
     if size[0] * size[1] > 16 * width_px * height_px:
         raise ValueError("camera distortion too strong: the undistorted view is unbounded")
-    map1, map2 = cv2.convertMaps(
-        (mapx - ox).astype(np.float32), (mapy - oy).astype(np.float32), cv2.CV_16SC2
-    )
-    return (ox, oy), size, map1, map2
+    mapx, mapy = (mapx - ox).astype(np.float32), (mapy - oy).astype(np.float32)
+    map1, map2 = cv2.convertMaps(mapx, mapy, cv2.CV_16SC2)
+    return (ox, oy), size, map1, map2, _tile_reach(mapx, mapy)
+
+
+def _tile_reach(mapx: np.ndarray, mapy: np.ndarray) -> np.ndarray:
+    """(4, th, tw): the canvas pixels x0, x1, y0, y1 (inclusive) that each LENS_TILE_PX square
+    of output pixels reads, bilinear neighbours and fixed-point rounding included."""
+    t = LENS_TILE_PX
+    h, w = mapx.shape
+    th, tw = -(-h // t), -(-w // t)
+
+    def reach(m: np.ndarray, pick: np.ufunc) -> np.ndarray:
+        padded = np.pad(m, ((0, th * t - h), (0, tw * t - w)), mode="edge")
+        return pick.reduce(pick.reduce(padded.reshape(th, t, tw, t), axis=3), axis=1)
+
+    lo = np.floor(np.stack([reach(mapx, np.minimum), reach(mapy, np.minimum)])) - 1
+    hi = np.floor(np.stack([reach(mapx, np.maximum), reach(mapy, np.maximum)])) + 2
+    return np.stack([lo[0], hi[0], lo[1], hi[1]]).astype(np.int32)
 
 
 def _lighting(
