@@ -13,8 +13,9 @@ import logging
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from enum import StrEnum
 
-from khepera_hil.control import FRONT_SENSORS, Steering, record_decision, stop_safely
+from khepera_hil.control import FRONT_SENSORS, Steering, stop_safely
 from khepera_hil.robot import SENSOR_ANGLES_RAD, LinkError, Robot, TrackingError, WheelSpeeds
 
 log = logging.getLogger(__name__)
@@ -82,11 +83,20 @@ class FollowStep:
     winner: int | None
 
 
+class FollowReason(StrEnum):
+    """Why light following ended."""
+
+    DURATION = "duration"
+    STEPS = "steps"
+    STOPPED_BY_CALLER = "stopped_by_caller"
+    LINK_ERROR = "link_error"
+
+
 @dataclass
 class FollowResult:
-    """How light following ended (duration, steps, stopped_by_caller, link_error)."""
+    """How light following ended, and what it took."""
 
-    reason: str
+    reason: FollowReason
     steps: int = 0
     dark_steps: int = 0
     avoid_steps: int = 0
@@ -106,29 +116,26 @@ def follow_light(
     score with the world's ground truth). The robot ends stopped.
     """
     c = config or FollowConfig()
-    recorder = getattr(robot, "recorder", None)
-    mark_step = getattr(robot, "mark_step", None)
-    result = FollowResult("duration")
+    result = FollowResult(FollowReason.DURATION)
     t_end = None if c.duration_s is None else robot.clock.now() + c.duration_s
     step = 0
     try:
         while True:
             if c.max_steps is not None and step >= c.max_steps:
-                result.reason = "steps"
+                result.reason = FollowReason.STEPS
                 break
             if t_end is not None and robot.clock.now() >= t_end - 1e-9:
                 break
             if on_step is not None and on_step(step):
-                result.reason = "stopped_by_caller"
+                result.reason = FollowReason.STOPPED_BY_CALLER
                 break
-            if mark_step is not None:
-                mark_step(step)
+            robot.mark_step(step)
             if c.observe:
                 _look(robot)
-            result.records.append(_one_step(robot, steering, c, step, result, recorder))
+            result.records.append(_one_step(robot, steering, c, step, result))
             step += 1
     except LinkError as e:
-        result.reason, result.detail = "link_error", str(e)
+        result.reason, result.detail = FollowReason.LINK_ERROR, str(e)
     finally:
         stop_safely(robot)
         result.steps = step
@@ -143,7 +150,9 @@ def _look(robot: Robot) -> None:
         log.warning("camera frame for the recording failed: %s", e)
 
 
-def _one_step(robot: Robot, steering: Steering, c: FollowConfig, step: int, result, recorder):
+def _one_step(
+    robot: Robot, steering: Steering, c: FollowConfig, step: int, result: FollowResult
+) -> FollowStep:
     ambient = robot.read_ambient()
     bearing = light_bearing(ambient, c.dark_level)
     heading = bearing if bearing is not None else 0.0
@@ -156,6 +165,6 @@ def _one_step(robot: Robot, steering: Steering, c: FollowConfig, step: int, resu
     result.avoid_steps += away is not None
     decision = steering.choose(heading, c.delta_mm)
     sent = robot.set_speeds(decision.left, decision.right)
-    record_decision(recorder, steering, decision)
+    steering.record_decision(robot.recorder, decision)
     robot.clock.sleep(c.dt_s)
     return FollowStep(step, robot.clock.now(), bearing, away is not None, sent, decision.winner)

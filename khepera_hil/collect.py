@@ -100,14 +100,12 @@ def collect(
     done = writer.count
     stats = CollectStats()
     rng = np.random.default_rng([c.seed, done])
-    mark_step = getattr(robot, "mark_step", None)
     lost = 0
     before: Observation | None = None
     eye = _Eye(robot, c, stats)
     try:
         while done + stats.recorded < c.n:
-            if mark_step is not None:
-                mark_step(done + stats.recorded)
+            robot.mark_step(done + stats.recorded)
             if before is None:
                 before = eye.at_rest()
             if _near_wall(before.robot, c):
@@ -137,14 +135,6 @@ def collect(
     finally:
         stop_safely(robot)
     return stats
-
-
-def arena_of(robot: Robot) -> tuple[float, float]:
-    """(width, height) mm of the floor the robot's camera maps: its marker layout's arena."""
-    layout = getattr(getattr(robot, "tracker", None), "layout", None)
-    if layout is not None:
-        return layout.arena_w_mm, layout.arena_h_mm
-    return CollectConfig().arena_mm
 
 
 def _example(sent: WheelSpeeds, dt_s: float, before: Observation, after: Observation) -> Example:

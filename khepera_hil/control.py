@@ -21,8 +21,9 @@ import math
 import re
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from enum import StrEnum
 from pathlib import Path
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
@@ -35,9 +36,13 @@ from khepera_hil.robot import (
     Point,
     Pose,
     Robot,
+    RunLog,
     WheelSpeeds,
     wrap_angle,
 )
+
+if TYPE_CHECKING:
+    from khepera_hil.ekm import ExtendedKohonenMap
 
 log = logging.getLogger(__name__)
 
@@ -46,6 +51,25 @@ THETA_FIRST = (0, 1)
 
 FRONT_SENSORS = (0, 1, 2, 3, 4, 5)
 """Proximity sensors that face the way the robot drives (the back pair is ignored)."""
+
+
+class SteeringKind(StrEnum):
+    """What turns a wanted displacement into wheel speeds."""
+
+    EKM = "ekm"
+    ANALYTIC = "analytic"
+
+
+class GotoReason(StrEnum):
+    """Why a go-to-target run ended."""
+
+    ARRIVED = "arrived"
+    OUT_OF_STEPS = "out_of_steps"
+    LOST = "lost"
+    WALL = "wall"
+    LINK_ERROR = "link_error"
+    CAMERA_ERROR = "camera_error"
+    NO_TARGET = "no_target"
 
 
 @dataclass(frozen=True)
@@ -68,8 +92,14 @@ class Steering(Protocol):
 
     def learn(self, speeds: WheelSpeeds, theta_rad: float, delta_mm: float) -> None: ...
 
+    def record_map(self, log: RunLog) -> None:
+        """Record the model's Figure 4 view, if it has one."""
 
-def check_steering_map(ekm: Any) -> None:
+    def record_decision(self, log: RunLog, decision: Decision) -> None:
+        """Record what the model chose for one step, if it has more to say than the speeds."""
+
+
+def check_steering_map(ekm: ExtendedKohonenMap) -> None:
     """Refuse a map that cannot steer a Khepera: it must map (wl, wr) to (theta_rad, delta_mm)
     with every fan-in weight a wheel speed the robot takes (within ±MAX_SPEED)."""
     if (ekm.in_dim, ekm.out_dim) != (2, 2):
@@ -85,7 +115,7 @@ def check_steering_map(ekm: Any) -> None:
         )
 
 
-def load_steering_map(path: str | Path) -> Any:
+def load_steering_map(path: str | Path) -> ExtendedKohonenMap:
     """The trained map in ``path``, checked to steer a Khepera; ModelFileError naming the file."""
     from khepera_hil.ekm import ExtendedKohonenMap, ModelFileError
 
@@ -102,7 +132,7 @@ class EkmSteering:
 
     def __init__(
         self,
-        ekm: Any,
+        ekm: ExtendedKohonenMap,
         *,
         tol: float | None = None,
         order: tuple[int, ...] = THETA_FIRST,
@@ -131,6 +161,14 @@ class EkmSteering:
         x = np.array([[speeds.left, speeds.right]], dtype=float)
         y = np.array([[theta_rad, delta_mm]])
         self.ekm.partial_fit(x, y, eps=self.learn_eps, sigma=self.learn_sigma)
+
+    def record_map(self, log: RunLog) -> None:
+        log.log_ekm_map(self.ekm)
+
+    def record_decision(self, log: RunLog, decision: Decision) -> None:
+        """The winner neuron, its weights and the query."""
+        if decision.winner is not None:
+            log.log_ekm_decision(decision.winner, self.ekm.fan_in, self.ekm.fan_out, decision.query)
 
 
 @dataclass
@@ -162,6 +200,17 @@ class AnalyticSteering:
 
     def learn(self, speeds: WheelSpeeds, theta_rad: float, delta_mm: float) -> None:
         """The analytic model has nothing to learn."""
+
+    @property
+    def ekm(self) -> None:
+        """No map behind the analytic model."""
+        return None
+
+    def record_map(self, log: RunLog) -> None:
+        """The analytic model has no map to draw."""
+
+    def record_decision(self, log: RunLog, decision: Decision) -> None:
+        """The analytic model has no neurons; the speeds are logged by the robot."""
 
     def kinematics(self, left: float, right: float) -> tuple[float, float]:
         """(theta_rad, delta_mm) of one step at these (possibly fractional) speeds."""
@@ -255,10 +304,9 @@ class StepRecord:
 
 @dataclass
 class GotoResult:
-    """How a go-to-target run ended: ``reason`` is arrived, out_of_steps, lost, wall,
-    link_error, camera_error or no_target."""
+    """How a go-to-target run ended, and what it took."""
 
-    reason: str
+    reason: GotoReason
     steps: int = 0
     fixes: int = 0
     lost: int = 0
@@ -274,7 +322,7 @@ class GotoResult:
 
     @property
     def arrived(self) -> bool:
-        return self.reason == "arrived"
+        return self.reason is GotoReason.ARRIVED
 
 
 class _Adapter:
@@ -342,9 +390,9 @@ def goto(
     try:
         loop.run()
     except LinkError as e:
-        loop.result.reason, loop.result.detail = "link_error", str(e)
+        loop.result.reason, loop.result.detail = GotoReason.LINK_ERROR, str(e)
     except CameraError as e:
-        loop.result.reason, loop.result.detail = "camera_error", str(e)
+        loop.result.reason, loop.result.detail = GotoReason.CAMERA_ERROR, str(e)
     finally:
         stop_safely(robot)
         loop.finish()
@@ -364,10 +412,9 @@ class _GotoLoop:
     ) -> None:
         self.robot, self.steering, self.target, self.c = robot, steering, target, config
         self.on_step = on_step
-        self.recorder = getattr(robot, "recorder", None)
-        self.mark_step = getattr(robot, "mark_step", None)
+        self.recorder = robot.recorder
         self.adapter = _Adapter(config, steering) if config.adapt else None
-        self.result = GotoResult("out_of_steps", target=target)
+        self.result = GotoResult(GotoReason.OUT_OF_STEPS, target=target)
         self.believed: Pose | None = None
         """Where the robot is believed to be at ``belief_s``."""
         self.belief_s = robot.clock.now()
@@ -384,16 +431,15 @@ class _GotoLoop:
     def run(self) -> None:
         c, r = self.c, self.result
         for step in range(c.max_steps + 1):
-            if self.mark_step is not None:
-                self.mark_step(step)
+            self.robot.mark_step(step)
             fix = self._fix() if self._fix_due(step) else None
-            if self.believed is None or r.reason == "lost":
+            if self.believed is None or r.reason == GotoReason.LOST:
                 return
             self._bring_belief_forward()
             goal = self.target or _mean_point(self.sightings)
             r.target, r.believed = goal, self.believed
             if goal is None:
-                r.reason, r.detail = "no_target", "the camera does not see the target"
+                r.reason, r.detail = GotoReason.NO_TARGET, "the camera does not see the target"
                 return
             phi, rho = self.believed.bearing_to(goal)
             if rho < c.arrival_mm and fix is None and self._confirms_arrival():
@@ -402,12 +448,12 @@ class _GotoLoop:
                     return
                 phi, rho = self.believed.bearing_to(goal)
             if rho < c.arrival_mm:
-                r.reason = "arrived"
+                r.reason = GotoReason.ARRIVED
                 return
             if step == c.max_steps:
                 return
             if c.wall_proximity and _too_close(self.robot.read_proximity(), c.wall_proximity):
-                r.reason, r.detail = "wall", "proximity sensors report a wall ahead"
+                r.reason, r.detail = GotoReason.WALL, "proximity sensors report a wall ahead"
                 return
             theta, delta = 2 * phi if c.heading_rule == "2phi" else phi, rho
             inside = bool(c.pivot_mm) and _inside_pivot_circle(phi, rho, c.pivot_mm)
@@ -428,7 +474,7 @@ class _GotoLoop:
     def _record_adapted_map(self) -> None:
         """Record the map again once online learning has changed it."""
         if self.adapter is not None and self.adapter.learned != self.mapped:
-            record_map(self.recorder, self.steering)
+            self.steering.record_map(self.recorder)
             self.mapped = self.adapter.learned
 
     def _confirms_arrival(self) -> bool:
@@ -462,7 +508,7 @@ class _GotoLoop:
             self.lost += 1
             r.lost += 1
             if self.lost > self.c.max_lost:
-                r.reason, r.detail = "lost", obs.detail or str(obs.status)
+                r.reason, r.detail = GotoReason.LOST, obs.detail or str(obs.status)
                 return None
             if self.believed is not None:
                 return None  # dead-reckon through this one
@@ -547,30 +593,15 @@ def stop_safely(robot: Robot) -> None:
         log.warning("could not stop the robot: %s", e)
 
 
-def record_map(recorder: Any, steering: Steering) -> None:
-    """Record the steering map's Figure 4 view when an EKM steers (the analytic model has none)."""
-    ekm = getattr(steering, "ekm", None)
-    if recorder is not None and ekm is not None:
-        recorder.log_ekm_map(ekm)
-
-
-def _event(recorder: Any, message: str | None) -> None:
+def _event(recorder: RunLog, message: str | None) -> None:
     if message:
         log.info(message)
-        if recorder is not None:
-            recorder.log_event(message)
+        recorder.log_event(message)
 
 
-def _log_step(recorder: Any, steering: Steering, d: Decision, believed: Pose, goal: Point) -> None:
-    if recorder is None:
-        return
+def _log_step(
+    recorder: RunLog, steering: Steering, d: Decision, believed: Pose, goal: Point
+) -> None:
     recorder.log_pose("believed", believed)
     recorder.log_target(goal)
-    record_decision(recorder, steering, d)
-
-
-def record_decision(recorder: Any, steering: Steering, d: Decision) -> None:
-    """Record the winner neuron, its weights and the query of an EKM decision."""
-    ekm = getattr(steering, "ekm", None)
-    if recorder is not None and ekm is not None and d.winner is not None:
-        recorder.log_ekm_decision(d.winner, ekm.fan_in, ekm.fan_out, d.query)
+    steering.record_decision(recorder, d)

@@ -1,8 +1,9 @@
 """A Khepera and its overhead camera wired into one :class:`~khepera_hil.robot.Robot`.
 
 The same class serves a real robot on a serial port and the built-in emulator: it owns a
-serial driver, a camera frame source and a tracker, and records what passes through it. On the
-emulator it also holds the world, for ground truth in recordings and scores — never for control.
+serial driver, a camera frame source and a tracker, and records what passes through it. The
+emulator's :class:`EmulatedRig` also holds the world, for ground truth in recordings and
+scores — never for control; experiments ask for it by type.
 """
 
 from __future__ import annotations
@@ -10,7 +11,7 @@ from __future__ import annotations
 import contextlib
 import logging
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from khepera_hil.clock import Clock
 from khepera_hil.robot import (
@@ -19,13 +20,14 @@ from khepera_hil.robot import (
     FrameSource,
     Observation,
     Robot,
+    RunLog,
     TrackingStatus,
     WheelSpeeds,
 )
 
 if TYPE_CHECKING:
     from drivers.khepera import Khepera
-    from khepera_hil.recording import Recorder
+    from sim.world import World
     from vision.tracker import Tracker
 
 log = logging.getLogger(__name__)
@@ -41,17 +43,13 @@ class Rig(Robot):
         tracker: Tracker,
         clock: Clock,
         *,
-        recorder: Recorder | None = None,
-        world: Any = None,
+        recorder: RunLog | None = None,
         on_close: tuple[Callable[[], None], ...] = (),
     ) -> None:
-        from khepera_hil.recording import Recorder
-
         self.driver = driver
         self.camera = camera
         self.tracker = tracker
-        self.recorder = recorder or Recorder.disabled()
-        self.world = world
+        self._recorder = recorder or RunLog()
         self.last_observation: Observation | None = None
         self.last_frame: Frame | None = None
         self._clock = clock
@@ -60,11 +58,21 @@ class Rig(Robot):
         self._step = -1
         self._episode_base = 0
         self._trials = 0
-        driver.add_listener(self.recorder.log_serial)
+        driver.add_listener(self._recorder.log_serial)
 
     @property
     def clock(self) -> Clock:
         return self._clock
+
+    @property
+    def recorder(self) -> RunLog:
+        return self._recorder
+
+    @property
+    def arena_mm(self) -> tuple[float, float]:
+        """The arena of the tracker's marker layout."""
+        layout = self.tracker.layout
+        return layout.arena_w_mm, layout.arena_h_mm
 
     def mark_step(self, step: int) -> None:
         """Start control step ``step`` on the recording's timelines; log the true pose if known.
@@ -80,8 +88,6 @@ class Rig(Robot):
         self.recorder.set_step(self._step, self._clock.now())
         if new_trial:
             self.recorder.new_trial(self._trials)
-        if self.world is not None:
-            self.recorder.log_pose("truth", self.world.pose())
 
     def set_speeds(self, left: float, right: float) -> WheelSpeeds:
         sent = WheelSpeeds.clipped(left, right)
@@ -136,3 +142,29 @@ class Rig(Robot):
                 with contextlib.suppress(Exception):
                     release()
             self.recorder.close()
+
+
+class EmulatedRig(Rig):
+    """The built-in emulator's rig: a Rig that also holds the world (ground truth).
+
+    Only experiments and the recording read the world; controllers see the plain Robot.
+    """
+
+    def __init__(
+        self,
+        driver: Khepera,
+        camera: FrameSource,
+        tracker: Tracker,
+        clock: Clock,
+        world: World,
+        *,
+        recorder: RunLog | None = None,
+        on_close: tuple[Callable[[], None], ...] = (),
+    ) -> None:
+        super().__init__(driver, camera, tracker, clock, recorder=recorder, on_close=on_close)
+        self.world = world
+
+    def mark_step(self, step: int) -> None:
+        """As :meth:`Rig.mark_step`, and the true pose goes into the recording."""
+        super().mark_step(step)
+        self.recorder.log_pose("truth", self.world.pose())

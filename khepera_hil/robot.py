@@ -3,17 +3,20 @@
 A :class:`Robot` gives actuation (wheel speeds in Khepera units), onboard sensing (8 proximity,
 8 ambient light, wheel counters), the overhead camera's :class:`Observation` in floor
 millimetres, and the :class:`~khepera_hil.clock.Clock`. Controllers never touch pyserial or
-OpenCV. This module imports nothing from the project except the clock.
+OpenCV. What a backend may lack has a safe default here, as python-can's ``BusABC`` does: a
+:class:`RunLog` that records nothing, a ``mark_step`` that does nothing, the default arena.
+This module imports nothing from the project except the clock.
 """
 
 from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from enum import StrEnum
 from types import TracebackType
-from typing import Any
+from typing import Any, Self
 
 from khepera_hil.clock import Clock
 
@@ -33,6 +36,9 @@ SPEED_UNIT_MM_S = 8.0
 
 SENSOR_MAX = 1023
 """Proximity and ambient readings are 10-bit."""
+
+DEFAULT_ARENA_MM = (1000.0, 750.0)
+"""The design's arena, width x height: what a camera maps unless told otherwise."""
 
 
 @dataclass(frozen=True)
@@ -127,7 +133,77 @@ class FrameSource(ABC):
     def close(self) -> None:
         """Release the camera."""
 
-    def __enter__(self) -> FrameSource:
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class RunLog:
+    """Where a run's story goes: this base records nothing; a recorder overrides every method.
+
+    Controllers log through ``robot.recorder`` unconditionally; a robot without a recorder hands
+    them this null object, so a new backend loses nothing but the recording.
+    """
+
+    path: Any = None
+    """The file being written, None when nothing is."""
+
+    @property
+    def enabled(self) -> bool:
+        return False
+
+    def set_step(self, step: int, sim_time_s: float) -> None:
+        """Start a step: later calls are stamped with it."""
+
+    def new_trial(self, index: int) -> None:
+        """A new trial on the same robot starts at this step."""
+
+    def log_arena(
+        self, w_mm: float, h_mm: float, obstacles: Sequence[Any], lamps: Sequence[Point]
+    ) -> None:
+        """The arena outline, obstacle outlines (N x 2 mm arrays) and lamp positions."""
+
+    def log_pose(self, kind: str, pose: Pose) -> None:
+        """A pose estimate: "truth", "camera" or "believed"."""
+
+    def log_target(self, target: Point) -> None:
+        """The target the robot is driving to."""
+
+    def log_speeds(
+        self, commanded: WheelSpeeds | None, measured: WheelSpeeds | None = None
+    ) -> None:
+        """Commanded and/or measured wheel speeds (None: not this step)."""
+
+    def log_sensors(self, proximity: Sequence[int], ambient: Sequence[int]) -> None:
+        """Proximity and ambient readings (an empty sequence: not read this step)."""
+
+    def log_frame(self, frame: Frame, observation: Observation, markers: Any = None) -> None:
+        """A camera frame, its detected markers and the tracking status."""
+
+    def log_ekm_decision(self, winner: int, fan_in: Any, fan_out: Any, query: Any) -> None:
+        """Which neuron won a decision, its weights and the query."""
+
+    def log_ekm_map(self, ekm: Any) -> None:
+        """The map as the paper's Figure 4."""
+
+    def log_serial(self, event: Any) -> None:
+        """A driver traffic event (command, reply, error, attempt)."""
+
+    def log_event(self, text: str, level: str = "INFO") -> None:
+        """A free-text event."""
+
+    def log_summary(self, summary: Mapping[str, Any]) -> None:
+        """What ran and its final numbers."""
+
+    def flush(self) -> None:
+        """Wait until everything logged so far is written."""
+
+    def close(self) -> None:
+        """Finish the recording. Idempotent."""
+
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -197,7 +273,20 @@ class Robot(ABC):
         """Stop both wheels."""
         self.set_speeds(0, 0)
 
-    def __enter__(self) -> Robot:
+    @property
+    def recorder(self) -> RunLog:
+        """Where controllers log the run; records nothing unless a recorder is attached."""
+        return NULL_LOG
+
+    def mark_step(self, step: int) -> None:  # noqa: B027 (a no-op by default, not abstract)
+        """Control step ``step`` starts (for the recording's timelines); nothing by default."""
+
+    @property
+    def arena_mm(self) -> tuple[float, float]:
+        """(width, height) mm of the floor the camera maps."""
+        return DEFAULT_ARENA_MM
+
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(
@@ -207,6 +296,10 @@ class Robot(ABC):
         tb: TracebackType | None,
     ) -> None:
         self.close()
+
+
+NULL_LOG = RunLog()
+"""The run log of a robot that records nothing."""
 
 
 def wrap_angle(a_rad: float) -> float:

@@ -7,14 +7,14 @@ import json
 import sys
 from typing import Any
 
-from khepera_hil.argtypes import (
+from khepera_hil.commands._argtypes import (
     fraction,
     pixel_size,
     positive_float,
     positive_int,
     seed_value,
 )
-from khepera_hil.commands.markers import sheet_path
+from khepera_hil.commands._options import sheet_path
 
 COVERAGE_HELP = "the fraction of a 6x4 grid of image cells holding a board corner"
 
@@ -107,7 +107,7 @@ def register(subparsers: Any) -> None:
 
 
 def _odometry_parser(sub: Any) -> None:
-    from khepera_hil.connect import add_robot_args
+    from khepera_hil.commands._options import add_robot_args
 
     p = sub.add_parser(
         "odometry",
@@ -140,7 +140,7 @@ def _odometry_parser(sub: Any) -> None:
 
 
 def run_odometry(args: argparse.Namespace) -> int:
-    from khepera_hil.connect import check_robot_args, open_robot
+    from khepera_hil.commands._options import check_robot_args, open_robot
     from khepera_hil.lab import lab_path, write_odometry
     from khepera_hil.odometry import OdometryConfig, calibrate_odometry
 

@@ -6,12 +6,11 @@ import argparse
 import sys
 from typing import Any
 
-from khepera_hil.argtypes import nonnegative_int, positive_float
+from khepera_hil.commands._argtypes import nonnegative_int, positive_float
+from khepera_hil.commands._options import add_robot_args
 
 
 def register(subparsers: Any) -> None:
-    from khepera_hil.connect import add_robot_args
-
     p = subparsers.add_parser(
         "collect",
         help="collect <wheel speeds, displacement> examples with the camera",
@@ -59,8 +58,8 @@ def speeds_arg(text: str) -> tuple[int, int]:
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from khepera_hil.collect import CollectConfig, arena_of, collect
-    from khepera_hil.connect import check_robot_args, open_robot, robot_description
+    from khepera_hil.collect import CollectConfig, collect
+    from khepera_hil.commands._options import check_robot_args, open_robot, robot_description
     from khepera_hil.dataset import DatasetWriter, count_examples
 
     check_robot_args(args.parser, args)
@@ -82,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
             n=args.n,
             speeds=args.speeds,
             dt_s=args.dt,
-            arena_mm=arena_of(robot),
+            arena_mm=robot.arena_mm,
             margin_mm=args.margin,
             seed=args.seed,
         )

@@ -8,7 +8,7 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any
 
-from khepera_hil.argtypes import positive_int, seed_value
+from khepera_hil.commands._argtypes import positive_int, seed_value
 
 DEMO_EXAMPLES = 1000
 DEMO_PAIRS = 5
@@ -57,6 +57,7 @@ def register(subparsers: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from khepera_hil import experiments as ex
+    from khepera_hil.commands._report import stderr_progress
     from khepera_hil.figures import plot_map
 
     out = args.out or Path("runs") / f"demo-{datetime.now():%Y%m%d-%H%M%S}"
@@ -71,15 +72,13 @@ def run(args: argparse.Namespace) -> int:
         workers=1,
         record_dir=recordings,
     )
-    progress = ex.stderr_progress("demo")
+    progress = stderr_progress("demo")
     t0 = time.perf_counter()
     progress(f"writing everything under {out}/")
     ekm, model = ex.collect_and_train(out, config, progress)
     fig4 = plot_map(ekm, out / "fig4.png", title="Figure 4: the trained 6x6 EKM")
-    fig6 = ex.run_fig6(
-        out, args.pairs, args.seed, config=config, ekm=ekm, model_info=model, progress=progress
-    )
-    fig7 = ex.run_fig7(out, args.starts, args.seed, ekm=ekm, config=config, progress=progress)
+    fig6 = ex.run_fig6(out, config, ekm=ekm, model_info=model, progress=progress).to_dict()
+    fig7 = ex.run_fig7(out, config, starts=args.starts, ekm=ekm, progress=progress).to_dict()
     print(_summary(out, model, fig4, fig6, fig7, recordings, time.perf_counter() - t0))
     return 0
 
@@ -116,7 +115,7 @@ def _summary(
         f"the lamp, {o['collisions']} collisions -> {out / 'fig7.png'}",
     ]
     if recordings is not None:
-        from khepera_hil.experiments import describe_recordings
+        from khepera_hil.commands._report import describe_recordings
 
         lines += ["", describe_recordings(recordings)]
     return "\n".join(lines)

@@ -9,7 +9,7 @@ import threading
 from typing import TYPE_CHECKING
 
 from drivers.protocol import BAUD_RATES
-from khepera_hil.argtypes import ranged
+from khepera_hil.commands._argtypes import ranged
 
 if TYPE_CHECKING:
     from sim.served import ServedLab

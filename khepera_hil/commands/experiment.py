@@ -6,9 +6,12 @@ import argparse
 import json
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from khepera_hil.argtypes import pixel_size, positive_float, positive_int, seed_value
+from khepera_hil.commands._argtypes import pixel_size, positive_float, positive_int, seed_value
+
+if TYPE_CHECKING:
+    from khepera_hil.experiments import Fig6Result, Fig7Result
 
 FIGURES = ("fig6", "fig4", "fig7")
 
@@ -68,6 +71,7 @@ def register(subparsers: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from khepera_hil import experiments as ex
+    from khepera_hil.commands._report import describe_recordings, stderr_progress
 
     if args.no_record and args.record_dir:
         args.parser.error("give either --record-dir or --no-record, not both")
@@ -85,28 +89,69 @@ def run(args: argparse.Namespace) -> int:
         workers=args.workers or ex.default_workers(),
         record_dir=record_dir,
     )
-    progress = ex.stderr_progress(f"experiment {args.figure}")
+    progress = stderr_progress(f"experiment {args.figure}")
     started = time.time()
+    result: dict[str, Any]
     if args.figure == "fig6":
-        result = ex.run_fig6(out, args.pairs, args.seed, config=config, progress=progress)
-        print(ex.describe_fig6(result, out))
+        fig6 = ex.run_fig6(out, config, progress=progress)
+        print(describe_fig6(fig6, out))
+        result = fig6.to_dict()
     elif args.figure == "fig4":
-        path = ex.run_fig4(out, model=args.model, seed=args.seed, config=config, progress=progress)
+        path = ex.run_fig4(out, config, model=args.model, progress=progress)
         result = {"figure": str(path)}
         print(f"experiment fig4: wrote {path}")
     else:
-        result = ex.run_fig7(
+        fig7 = ex.run_fig7(
             out,
-            args.starts,
-            args.seed,
+            config,
+            starts=args.starts,
             model=args.model,
             delta_mm=args.delta,
-            config=config,
             progress=progress,
         )
-        print(ex.describe_fig7(result, out))
+        print(describe_fig7(fig7, out))
+        result = fig7.to_dict()
     if record_dir is not None:
-        print(ex.describe_recordings(record_dir, since=started))
+        print(describe_recordings(record_dir, since=started))
     if args.json:
         print(json.dumps(result, indent=2))
     return 0
+
+
+def describe_fig6(result: Fig6Result, out_dir: Path) -> str:
+    """A short table of every condition and the targets, for the terminal."""
+    lines = [
+        f"{'condition':22s} {'15mm':>5s} {'30mm':>5s} {'steps':>6s} {'path':>6s} "
+        f"{'median':>7s} {'p90':>7s}"
+    ]
+    for group in (result.conditions, result.baselines):
+        for name, m in group.items():
+            lines.append(
+                f"{name:22s} {m.success_15mm:5.2f} {m.success_30mm:5.2f} "
+                f"{m.median_steps:6.1f} {m.path_ratio:6.3f} {m.median_error_mm:6.1f}mm "
+                f"{m.p90_error_mm:6.1f}mm"
+            )
+    for t in result.targets:
+        verdict = "met" if t.met else "MISSED"
+        lines.append(f"target {t.name} = {t.value:.3f} ({t.target}): {verdict}")
+    lines.append(f"wrote {out_dir / 'fig6.json'} and {out_dir / 'fig6.png'}")
+    return "\n".join(lines)
+
+
+def describe_fig7(result: Fig7Result, out_dir: Path) -> str:
+    """The light-following numbers in a few lines, for the terminal."""
+    o, m, plain = result.obstacles, result.moving_lamp, result.obstacles_without_avoidance
+    without = (
+        ""
+        if plain is None
+        else (
+            f" (without the proximity term: {plain.reach_share:.0%}, {plain.collisions} collisions)"
+        )
+    )
+    return (
+        f"light following: {o.reach_share:.0%} of {o.n} shadowed starts came within "
+        f"{o.reach_mm:g} mm of the lamp (median {o.median_steps} steps, "
+        f"{o.collisions} collisions){without}\nmoving lamp: mean distance "
+        f"{m.mean_distance_mm:.0f} mm ({m.mean_distance_second_half_mm:.0f} mm in the "
+        f"second half)\nwrote {out_dir / 'fig7.json'} and {out_dir / 'fig7.png'}"
+    )

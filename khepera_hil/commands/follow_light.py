@@ -7,13 +7,11 @@ import json
 from dataclasses import replace
 from typing import Any
 
-from khepera_hil.argtypes import nonnegative_int, positive_float
-from khepera_hil.commands.goto import steering_from_args
+from khepera_hil.commands._argtypes import nonnegative_int, positive_float
+from khepera_hil.commands._options import add_robot_args
 
 
 def register(subparsers: Any) -> None:
-    from khepera_hil.connect import add_robot_args
-
     p = subparsers.add_parser(
         "follow-light",
         help="follow a light with the ambient sensors and the EKM",
@@ -55,14 +53,13 @@ def register(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from khepera_hil.behaviours import FollowConfig, follow_light
-    from khepera_hil.connect import check_robot_args, open_robot
-    from khepera_hil.control import record_map
+    from khepera_hil.behaviours import FollowConfig, FollowReason, follow_light
+    from khepera_hil.commands._options import check_robot_args, open_robot, steering_from_args
 
     if args.duration is None and args.max_steps is None and not args.json:
         print("follow-light: running until Ctrl-C (give --duration or --max-steps to stop)")
     check_robot_args(args.parser, args)
-    steering = steering_from_args(args, args.dt)
+    steering = steering_from_args(args.parser, args, args.dt, None)
     config = FollowConfig(
         delta_mm=args.delta,
         dt_s=args.dt,
@@ -72,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
         avoid_proximity=args.avoid,
     )
     with open_robot(args, "follow-light") as robot:
-        record_map(robot.recorder, steering)
+        steering.record_map(robot.recorder)
         config = replace(config, observe=robot.recorder.enabled)  # the path, for the recording
         result = follow_light(robot, steering, config)
         summary = {
@@ -90,4 +87,4 @@ def run(args: argparse.Namespace) -> int:
             f"follow-light: {result.reason} after {result.steps} steps "
             f"({result.dark_steps} without light, {result.avoid_steps} avoiding)"
         )
-    return 1 if result.reason == "link_error" else 0
+    return 1 if result.reason is FollowReason.LINK_ERROR else 0

@@ -4,15 +4,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 from typing import Any
 
-from khepera_hil.argtypes import nonnegative_int, positive_float
+from khepera_hil.commands._argtypes import nonnegative_int, positive_float
+from khepera_hil.commands._options import add_robot_args, mode_arg, point_arg
 
 
 def register(subparsers: Any) -> None:
-    from khepera_hil.connect import add_robot_args
-
     p = subparsers.add_parser(
         "goto",
         help="drive the robot to a target with the trained EKM",
@@ -80,51 +78,15 @@ def register(subparsers: Any) -> None:
     p.set_defaults(func=run, parser=p)
 
 
-def point_arg(text: str):
-    """'X,Y' in millimetres -> Point, or an argparse error."""
-    from khepera_hil.robot import Point
-
-    try:
-        x, y = (float(v) for v in text.split(","))
-    except ValueError:
-        x = y = math.nan
-    if not (math.isfinite(x) and math.isfinite(y)):
-        raise argparse.ArgumentTypeError(f"target {text!r} must be X,Y in mm, like 650,400")
-    return Point(x, y)
-
-
-def mode_arg(text: str) -> str:
-    from khepera_hil.control import parse_mode
-
-    try:
-        parse_mode(text)
-    except ValueError as e:
-        raise argparse.ArgumentTypeError(str(e)) from None
-    return text
-
-
-def steering_from_args(args: argparse.Namespace, dt_s: float):
-    """The EKM loaded from --model, or the analytic baseline with --analytic."""
-    from drivers.units import speed_to_mm_s
-    from khepera_hil.control import AnalyticSteering, EkmSteering, load_steering_map
-
-    if getattr(args, "analytic", False):
-        unit_mm_s = speed_to_mm_s(1, args.pulse_mm)  # the lab's odometry calibration
-        return AnalyticSteering(dt_s=dt_s, axle_mm=args.axle_mm, unit_mm_s=unit_mm_s)
-    if not args.model:
-        args.parser.error("--model is required (or --analytic for the baseline)")
-    return EkmSteering(load_steering_map(args.model), tol=getattr(args, "tol", None))
-
-
 def run(args: argparse.Namespace) -> int:
-    from khepera_hil.collect import arena_of
-    from khepera_hil.connect import check_robot_args, open_robot
-    from khepera_hil.control import GotoConfig, goto, record_map
+    from khepera_hil.commands._options import check_robot_args, open_robot, steering_from_args
+    from khepera_hil.control import GotoConfig, goto
+    from khepera_hil.rig import EmulatedRig
 
     if args.save_model and not args.adapt:
         args.parser.error("--save-model needs --adapt")
     check_robot_args(args.parser, args)
-    steering = steering_from_args(args, args.dt)
+    steering = steering_from_args(args.parser, args, args.dt, args.tol)
     config = GotoConfig(
         mode=args.mode,
         dt_s=args.dt,
@@ -136,15 +98,15 @@ def run(args: argparse.Namespace) -> int:
         adapt=args.adapt,
     )
     with open_robot(args, "goto") as robot:
-        check_target(args, arena_of(robot))
-        record_map(robot.recorder, steering)
-        if args.target is not None and getattr(robot, "world", None) is not None:
+        check_target(args, robot.arena_mm)
+        steering.record_map(robot.recorder)
+        if args.target is not None and isinstance(robot, EmulatedRig):
             robot.world.target = args.target
         result = goto(robot, steering, args.target, config)
         final = final_observation(robot)
         summary = summarise(result, final)
         robot.recorder.log_summary(summary)
-    if args.adapt and args.save_model:
+    if args.adapt and args.save_model and steering.ekm is not None:
         steering.ekm.save(args.save_model)
     if args.json:
         print(json.dumps(summary, indent=2))

@@ -16,7 +16,7 @@ DESCRIPTION = (
 
 
 def register(subparsers: Any) -> None:
-    from khepera_hil.connect import add_port_args
+    from khepera_hil.commands._options import add_port_args
 
     p = subparsers.add_parser("lab", help="show the lab file's settings", description=DESCRIPTION)
     sub = p.add_subparsers(dest="lab_command", metavar="WHAT", required=True)
@@ -35,7 +35,7 @@ def register(subparsers: Any) -> None:
 
 
 def run_show(args: argparse.Namespace) -> int:
-    from khepera_hil.connect import apply_lab
+    from khepera_hil.commands._options import apply_lab
     from khepera_hil.lab import lab_path
 
     settings = apply_lab(args.parser, args)

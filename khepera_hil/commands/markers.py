@@ -5,14 +5,10 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
-from khepera_hil.argtypes import ranged
-
-if TYPE_CHECKING:
-    from vision.markers import MarkerLayout
-
-SHEET_KINDS = (".png", ".pdf")
+from khepera_hil.commands._argtypes import ranged
+from khepera_hil.commands._options import arena_spec, layout_from_args, sheet_path
 
 
 def register(subparsers: Any) -> None:
@@ -39,36 +35,8 @@ def register(subparsers: Any) -> None:
     p.set_defaults(func=run)
 
 
-def sheet_path(text: str) -> Path:
-    """An output path ending in .png or .pdf; argparse error otherwise."""
-    path = Path(text)
-    if path.suffix.lower() not in SHEET_KINDS:
-        raise argparse.ArgumentTypeError(
-            f"{text!r} must end in .png or .pdf (got {path.suffix or 'no extension'!r})"
-        )
-    return path
-
-
-def arena_spec(text: str) -> str:
-    """A ``WxH`` arena size in mm, checked now so the error names the option."""
-    from vision.markers import parse_arena
-
-    try:
-        parse_arena(text)
-    except ValueError as e:
-        raise argparse.ArgumentTypeError(str(e)) from None
-    return text
-
-
 dpi_value = ranged(int, lambda v: 72 <= v <= 2400, "between 72 and 2400")
 """A print resolution in dots per inch."""
-
-
-def layout_from_args(args: argparse.Namespace) -> MarkerLayout:
-    """The marker layout ``--layout FILE`` and ``--arena WxH`` describe (design defaults)."""
-    from vision.markers import MarkerLayout
-
-    return MarkerLayout.from_options(args.layout, args.arena)
 
 
 def run(args: argparse.Namespace) -> int:

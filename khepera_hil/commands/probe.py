@@ -7,8 +7,8 @@ import json
 import sys
 import time
 
-from khepera_hil.argtypes import positive_float, positive_int
-from khepera_hil.connect import add_port_args, require_port
+from khepera_hil.commands._argtypes import positive_float, positive_int
+from khepera_hil.commands._options import add_port_args, require_port
 
 WATCH_RATE_HZ = 4.0
 _ANSI_UP_CLEAR = "\x1b[{n}F"  # cursor to the start of the line n lines up

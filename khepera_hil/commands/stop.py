@@ -7,7 +7,7 @@ import json
 import time
 from typing import Any
 
-from khepera_hil.connect import add_port_args, require_port
+from khepera_hil.commands._options import add_port_args, require_port
 
 SETTLE_POLL_S = 0.05
 

@@ -8,8 +8,8 @@ import math
 import sys
 from typing import Any
 
-from khepera_hil.argtypes import fraction, positive_int
-from khepera_hil.commands.markers import arena_spec, layout_from_args
+from khepera_hil.commands._argtypes import fraction, positive_int
+from khepera_hil.commands._options import arena_spec, layout_from_args
 
 
 def register(subparsers: Any) -> None:

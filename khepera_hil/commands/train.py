@@ -6,7 +6,7 @@ import argparse
 import sys
 from typing import Any
 
-from khepera_hil.argtypes import fraction, positive_int, seed_value
+from khepera_hil.commands._argtypes import fraction, positive_int, seed_value
 
 DEFAULT_GRID = "6x6"
 

@@ -9,6 +9,7 @@ import numpy as np
 
 from khepera_hil.clock import SimClock
 from khepera_hil.robot import (
+    NULL_LOG,
     SENSOR_ANGLES_RAD,
     SPEED_UNIT_MM_S,
     LinkError,
@@ -16,6 +17,7 @@ from khepera_hil.robot import (
     Point,
     Pose,
     Robot,
+    RunLog,
     TrackingStatus,
     WheelSpeeds,
     wrap_angle,
@@ -41,6 +43,7 @@ class KinematicRobot(Robot):
     seed: int = 0
     commands: list[WheelSpeeds] = field(default_factory=list)
     observations: int = 0
+    recorder: RunLog = NULL_LOG
 
     def __post_init__(self) -> None:
         self._clock = SimClock()

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from khepera_hil.connect import add_robot_args, check_robot_args, open_robot
+from khepera_hil.commands._options import add_robot_args, check_robot_args, open_robot
 
 
 def _parse(*argv: str) -> argparse.Namespace:

@@ -19,7 +19,7 @@ from khepera_hil.control import (
 )
 from khepera_hil.dead_reckoning import advance
 from khepera_hil.ekm import ExtendedKohonenMap, ModelFileError
-from khepera_hil.robot import CameraError, Point, Pose, WheelSpeeds
+from khepera_hil.robot import CameraError, Point, Pose, RunLog, WheelSpeeds
 
 START = Pose(300.0, 300.0, 0.5)
 TARGET = Point(650.0, 450.0)
@@ -196,7 +196,7 @@ def test_each_step_reports_query_winner_speeds_and_belief(ekm):
     assert first.fix is not None
 
 
-class MapSpy:
+class MapSpy(RunLog):
     """A recorder that keeps a copy of each map it is given and ignores everything else."""
 
     def __init__(self) -> None:
@@ -204,9 +204,6 @@ class MapSpy:
 
     def log_ekm_map(self, ekm) -> None:
         self.maps.append(np.array(ekm.fan_out))
-
-    def __getattr__(self, name):
-        return lambda *args, **kwargs: None
 
 
 def test_the_adapted_map_is_recorded_again_and_an_unchanged_one_is_not():

@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+from dataclasses import asdict, replace
 
 import numpy as np
 import pytest
@@ -32,9 +33,7 @@ def fig6(tmp_path_factory):
     conditions = {n: ex.CONDITIONS[n] for n in ("camera", "blind", "halved_adapt_every_5")}
     result = ex.run_fig6(
         out,
-        pairs=4,
-        seed=1,
-        config=SMALL,
+        replace(SMALL, pairs=4, seed=1),
         conditions=conditions,
         baselines={"analytic": ex.BASELINES["analytic"]},
     )
@@ -70,9 +69,9 @@ def test_fig6_writes_the_schema_and_the_camera_gets_there(fig6):
 
 def test_adaptation_switches_on_for_the_halved_wheel(fig6):
     _, result = fig6
-    d = result["details"]["halved_adapt_every_5"]
-    assert d["adapt_switches"] >= 1 and d["online_examples"] >= 3
-    assert result["details"]["camera"]["adapt_switches"] == 0
+    d = result.details["halved_adapt_every_5"]
+    assert d.adapt_switches >= 1 and d.online_examples >= 3
+    assert result.details["camera"].adapt_switches == 0
 
 
 def test_goto_modes_on_the_emulator(fig6):
@@ -80,12 +79,12 @@ def test_goto_modes_on_the_emulator(fig6):
 
     out, _ = fig6
     ekm = ExtendedKohonenMap.load(out / "model.npz")
-    config = ex.replace(SMALL, camera_px=(800, 450))
+    config = replace(SMALL, camera_px=(800, 450))
     start, target = Pose(250.0, 250.0, 0.4), Point(600.0, 450.0)
     with ex.emulated(ex.fig6_world(2), config) as rig:
         for mode, within in (("camera", 15.0), ("every:3", 30.0), ("blind", 60.0)):
             rig.world.target = target
-            ex._teleport(rig, start)
+            ex.teleport(rig, start)
             result = goto(rig, EkmSteering(ekm), target, GotoConfig(mode=mode))
             assert result.arrived, mode
             assert rig.world.pose().point.distance_to(target) < within, mode
@@ -96,13 +95,13 @@ def test_fig4_and_fig7_reuse_the_model(fig6, tmp_path):
     out, _ = fig6
     path = ex.run_fig4(tmp_path, model=out / "model.npz")
     assert path.name == "fig4.png" and path.stat().st_size > 10_000
-    result = ex.run_fig7(tmp_path, starts=3, model=out / "model.npz", max_steps=150, config=SMALL)
-    o = result["obstacles"]
-    assert o["n"] == 3 and o["reach_share"] >= 2 / 3
-    assert "obstacles_without_avoidance" in result
-    assert result["moving_lamp"]["steps"] == 300
-    assert math.isfinite(result["moving_lamp"]["mean_distance_mm"])
-    assert json.loads((tmp_path / "fig7.json").read_text())["obstacles"] == o
+    result = ex.run_fig7(tmp_path, SMALL, starts=3, model=out / "model.npz", max_steps=150)
+    o = result.obstacles
+    assert o.n == 3 and o.reach_share >= 2 / 3
+    assert result.obstacles_without_avoidance is not None
+    assert result.moving_lamp.steps == 300
+    assert math.isfinite(result.moving_lamp.mean_distance_mm)
+    assert json.loads((tmp_path / "fig7.json").read_text())["obstacles"] == asdict(o)
     assert (tmp_path / "fig7.png").exists()
 
 

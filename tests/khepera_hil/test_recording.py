@@ -19,13 +19,14 @@ import pytest
 from recording_runs import LOST_FRAMES, TARGET, record
 from rerun.chunk import RrdReader
 
+from khepera_hil.commands._options import add_recording_args, recorder_config
 from khepera_hil.inspect_rrd import read_recording
 from khepera_hil.recording import (
     Recorder,
     RecorderConfig,
     RecordingError,
-    add_recording_args,
     default_rrd_path,
+    open_recorder,
 )
 from khepera_hil.robot import Frame, Observation, Pose, TrackingStatus, WheelSpeeds
 
@@ -200,7 +201,7 @@ def _parse(argv):
 
 def test_no_record_writes_nothing_and_every_call_is_a_no_op(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    rec = Recorder.from_args(_parse(["--no-record"]), "goto")
+    rec = open_recorder("goto", recorder_config(_parse(["--no-record"])))
     assert rec.path is None and not rec.enabled
     rec.set_step(0, 0.0)
     rec.log_arena(1000, 750, [], [])
@@ -225,14 +226,14 @@ def test_default_path_is_a_timestamped_file_under_runs(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     args = _parse([])
     assert (args.rrd, args.spawn, args.connect, args.no_record) == (None, False, None, False)
-    with Recorder.from_args(args, "goto") as rec:
+    with open_recorder("goto", recorder_config(args)) as rec:
         assert rec.path.parent == Path("runs") and rec.path.name.startswith("goto-")
         rec.set_step(0, 0.0)
         rec.log_event("started")
     assert (tmp_path / rec.path).stat().st_size > 0
     assert default_rrd_path("goto") != rec.path  # never the same file twice
     explicit = _parse(["--rrd", str(tmp_path / "x" / "mine.rrd")])
-    with Recorder.from_args(explicit, "goto") as rec:
+    with open_recorder("goto", recorder_config(explicit)) as rec:
         assert rec.path == tmp_path / "x" / "mine.rrd"
 
 

@@ -7,7 +7,7 @@ import re
 
 import pytest
 
-from khepera_hil.argtypes import (
+from khepera_hil.commands._argtypes import (
     fraction,
     nonnegative_float,
     nonnegative_int,

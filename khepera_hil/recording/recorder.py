@@ -1,53 +1,36 @@
-"""Record a run to rerun: the arena, the robot's poses, sensors, camera, EKM and serial traffic.
+"""The recorder: a run's arena, poses, sensors, camera, EKM and serial traffic, logged to rerun.
 
-One :class:`Recorder` per run, on an explicit ``rerun.RecordingStream`` (no global state, so
-tests and several runs in one process stay apart). Time series are buffered per entity and sent
-as columns every few steps, camera frames are JPEG-compressed on a worker thread, so recording
-costs the control loop little. Buffers are handed to rerun every
+One :class:`Recorder` per run, on its own streams (no global state, so tests and several runs
+in one process stay apart). Time series are buffered per entity and sent as columns every few
+steps (:mod:`.columns`), camera frames are JPEG-compressed on a worker thread (:mod:`.frames`),
+so recording costs the control loop little. Buffers are handed to rerun every
 ``flush_every_steps`` steps or ``flush_every_s`` seconds (rerun writes them on its own threads),
 and :meth:`Recorder.flush` waits until the file has everything, so a run killed mid-way is
-readable up to about its last second.
-
-Entity layout (stable; ``khepera_hil.inspect_rrd`` reads it back)::
-
-    world/arena, world/obstacles, world/lamps      static floor geometry, mm (y up via a transform)
-    world/robot/{truth,camera,believed}            pose arrow per step; .../path the trajectory
-    world/robot/proximity, world/robot/ambient     sensor bars around the robot
-    world/target                                   target point
-    speeds/{commanded,measured}/{left,right}       wheel speeds, Khepera units
-    sensors/{proximity,ambient}                    raw sensor values, 8 series each
-    camera/image, camera/markers                   JPEG frame, detected marker outlines (px)
-    camera/tracked, camera/status                  1/0 per frame, tracking status and detail
-    ekm/winner, ekm/fan_in, ekm/fan_out, ekm/query winner neuron and its weights per decision
-    ekm/map/input, .../arrows, .../winner          Figure 4: lattice on (wl, wr), fan-out arrows
-    ekm/map/output, .../winner                     the lattice on the output plane
-    serial/log                                     every command and reply; errors, retries WARN
-    events                                         free text events
-    trial                                          trial index at the step a new trial starts
-    summary                                        final numbers as JSON (static)
-
-Timelines: ``step`` (sequence), ``sim_time`` (duration, robot seconds), ``wall_time``.
+readable up to about its last second. A run without a recorder logs to the contract's null
+:class:`~khepera_hil.robot.RunLog` instead.
 """
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import json
 import math
-import queue
 import sys
 import threading
 import time
-from collections.abc import Sequence
-from dataclasses import dataclass, field
+from collections.abc import Mapping, Sequence
 from datetime import datetime
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from khepera_hil import __version__
+from khepera_hil.config import RecorderConfig
+from khepera_hil.recording.blueprint import default_blueprint
+from khepera_hil.recording.columns import ColumnBuffer, Stamp, time_indexes
+from khepera_hil.recording.frames import FrameEncoder
+from khepera_hil.recording.sinks import Streams, open_streams
 from khepera_hil.robot import (
     SENSOR_ANGLES_RAD,
     SENSOR_MAX,
@@ -55,12 +38,14 @@ from khepera_hil.robot import (
     Observation,
     Point,
     Pose,
+    RunLog,
     WheelSpeeds,
 )
 
-APPLICATION_ID = "khepera-hil"
+if TYPE_CHECKING:
+    from khepera_hil.ekm import ExtendedKohonenMap
+
 POSE_KINDS = ("truth", "camera", "believed")
-DEFAULT_VIEWER_URL = "rerun+http://127.0.0.1:9876/proxy"
 LEVELS = ("TRACE", "DEBUG", "INFO", "WARN", "ERROR", "CRITICAL")
 
 ARROW_MM = 40.0
@@ -70,130 +55,23 @@ PATH_MIN_STEP_MM = 1.0
 POSE_COLORS = {"truth": (80, 200, 80), "camera": (60, 140, 255), "believed": (255, 150, 40)}
 
 
-class RecordingError(Exception):
-    """A recording cannot be opened, written or read; the message names the file."""
-
-
-@dataclass
-class RecorderConfig:
-    """How much to record and how often to push it to the sinks."""
-
-    flush_every_steps: int = 50
-    flush_every_s: float = 1.0
-    path_every_steps: int = 10
-    frame_width_px: int | None = 640
-    jpeg_quality: int = 80
-    frame_queue: int = 8
-
-
-def add_recording_args(parser: argparse.ArgumentParser) -> None:
-    """Add --rrd, --spawn, --connect and --no-record to a command that runs the robot."""
-    g = parser.add_argument_group("recording")
-    g.add_argument(
-        "--rrd",
-        metavar="PATH",
-        type=Path,
-        default=None,
-        help="save the recording here (default: runs/<command>-<timestamp>.rrd)",
-    )
-    g.add_argument("--spawn", action="store_true", help="also show the run live in a rerun viewer")
-    g.add_argument(
-        "--connect",
-        metavar="URL",
-        default=None,
-        help=f"also send the run to a running viewer (e.g. {DEFAULT_VIEWER_URL})",
-    )
-    g.add_argument("--no-record", action="store_true", help="record nothing")
-
-
-def default_rrd_path(run_name: str, directory: Path = Path("runs")) -> Path:
-    """runs/<name>-<YYYYmmdd-HHMMSS>.rrd, with a numeric suffix if that file already exists."""
-    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
-    path = directory / f"{run_name}-{stamp}.rrd"
-    n = 1
-    while path.exists():
-        path = directory / f"{run_name}-{stamp}-{n}.rrd"
-        n += 1
-    return path
-
-
-class _Streams:
-    """The file's stream (flushed, authoritative) and live viewers' streams (best effort).
-
-    Viewers get their own streams so a viewer that is gone can neither stall the run nor keep
-    data from reaching the file (one stream's flush waits on all its sinks).
-    """
-
-    def __init__(self, file_stream: Any | None, viewers: list[Any]) -> None:
-        self._file = file_stream
-        self._viewers = viewers
-        self._all = ([file_stream] if file_stream is not None else []) + viewers
-
-    def log(self, *args: Any, **kwargs: Any) -> None:
-        for s in self._all:
-            s.log(*args, **kwargs)
-
-    def send_columns(self, *args: Any, **kwargs: Any) -> None:
-        for s in self._all:
-            s.send_columns(*args, **kwargs)
-
-    def set_time(self, *args: Any, **kwargs: Any) -> None:
-        for s in self._all:
-            s.set_time(*args, **kwargs)
-
-    def send_property(self, *args: Any, **kwargs: Any) -> None:
-        for s in self._all:
-            s.send_property(*args, **kwargs)
-
-    def send_recording_name(self, name: str) -> None:
-        for s in self._all:
-            s.send_recording_name(name)
-
-    def send_blueprint(self, *args: Any, **kwargs: Any) -> None:
-        for s in self._all:
-            s.send_blueprint(*args, **kwargs)
-
-    def flush(self) -> None:
-        """Wait for the file; viewers' streams send on their own and are never waited on."""
-        if self._file is not None:
-            self._file.flush()
-
-    def disconnect(self) -> None:
-        """Finish the file now; let viewers drain in the background (a dead one takes seconds)."""
-        if self._file is not None:
-            self._file.disconnect()
-        for v in self._viewers:
-            threading.Thread(target=v.disconnect, daemon=True).start()
-
-
-@dataclass
-class _Columns:
-    """Rows of one entity waiting to be sent with ``send_columns``."""
-
-    archetypes: tuple[Any, ...]
-    partitioned: bool = False
-    steps: list[int] = field(default_factory=list)
-    sim_s: list[float] = field(default_factory=list)
-    wall_ns: list[int] = field(default_factory=list)
-    values: dict[str, list[Any]] = field(default_factory=dict)
-    lengths: list[int] = field(default_factory=list)
-
-
-class Recorder:
-    """Logs a run to a rerun stream; a disabled recorder (no stream) makes every call a no-op."""
+class Recorder(RunLog):
+    """Logs a run to rerun streams; open one with :meth:`open` or ``recording.open_recorder``."""
 
     def __init__(
         self,
-        stream: Any | None,
+        stream: Streams,
         path: Path | None = None,
         config: RecorderConfig | None = None,
     ) -> None:
-        self._rr = None
+        import rerun as rr
+
+        self._rr = rr
         self._stream = stream
         self.path = path
         self.config = config or RecorderConfig()
         self._lock = threading.RLock()
-        self._buffers: dict[str, _Columns] = {}
+        self._columns = ColumnBuffer()
         self._step = 0
         self._sim_s = 0.0
         self._wall_ns = time.time_ns()
@@ -205,23 +83,14 @@ class Recorder:
         self._last_pose: dict[str, Pose] = {}
         self._tracked: bool | None = None
         self._closed = False
-        self._frames: queue.Queue | None = None
-        self._worker: threading.Thread | None = None
-        self._worker_error: BaseException | None = None
-        if stream is not None:
-            import rerun as rr
-
-            self._rr = rr
-            self._frames = queue.Queue(maxsize=max(1, self.config.frame_queue))
-            self._worker = threading.Thread(target=self._encode_frames, daemon=True)
-            self._worker.start()
+        self._encoder = FrameEncoder(self._send_frame, self.config, path)
 
     # -- construction ---------------------------------------------------------------------
 
-    @classmethod
-    def disabled(cls) -> Recorder:
-        """A recorder that records nothing."""
-        return cls(None)
+    @staticmethod
+    def disabled() -> RunLog:
+        """A run log that records nothing."""
+        return RunLog()
 
     @classmethod
     def open(
@@ -234,55 +103,22 @@ class Recorder:
         argv: Sequence[str] | None = None,
         config: RecorderConfig | None = None,
         recording_id: str | None = None,
-    ) -> Recorder:
-        """Start recording to ``path`` (None: no file) and/or live viewers; send the blueprint."""
-        import rerun as rr
+    ) -> RunLog:
+        """Start recording to ``path`` (None: no file) and/or live viewers; send the blueprint.
 
+        With neither a file nor a viewer, the null log.
+        """
         rid = recording_id or f"{run_name}-{datetime.now().strftime('%Y%m%d-%H%M%S-%f')}"
         file_path = Path(path) if path is not None else None
-        file_stream = None
-        if file_path is not None:
-            try:
-                file_path.parent.mkdir(parents=True, exist_ok=True)
-                with open(file_path, "wb"):
-                    pass
-            except OSError as e:
-                raise RecordingError(f"cannot write recording {file_path}: {e}") from e
-            file_stream = rr.RecordingStream(APPLICATION_ID, recording_id=rid)
-            file_stream.save(str(file_path))
-        urls = []
-        if spawn:
-            rr.spawn(connect=False)
-            urls.append(DEFAULT_VIEWER_URL)
-        if connect and connect not in urls:
-            urls.append(connect)
-        viewers = []
-        for url in urls:
-            viewer = rr.RecordingStream(APPLICATION_ID, recording_id=rid)
-            viewer.connect_grpc(url)
-            viewers.append(viewer)
-        if file_stream is None and not viewers:
-            return cls.disabled()
-        stream = _Streams(file_stream, viewers)
+        stream = open_streams(rid, file_path, spawn=spawn, connect=connect)
+        if stream is None:
+            return RunLog()
         recorder = cls(stream, file_path, config)
         argv = list(argv) if argv is not None else list(sys.argv)
         if argv:
             argv[0] = Path(argv[0]).name
         recorder._start(run_name, argv)
         return recorder
-
-    @classmethod
-    def from_args(cls, args: argparse.Namespace, run_name: str) -> Recorder:
-        """The recorder the options of :func:`add_recording_args` ask for."""
-        if getattr(args, "no_record", False):
-            return cls.disabled()
-        path = getattr(args, "rrd", None) or default_rrd_path(run_name)
-        return cls.open(
-            run_name,
-            path=path,
-            spawn=getattr(args, "spawn", False),
-            connect=getattr(args, "connect", None),
-        )
 
     def _start(self, run_name: str, argv: list[str]) -> None:
         rr = self._rr
@@ -311,20 +147,12 @@ class Recorder:
 
     @property
     def enabled(self) -> bool:
-        return self._stream is not None
-
-    def __enter__(self) -> Recorder:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+        return True
 
     # -- time -----------------------------------------------------------------------------
 
     def set_step(self, step: int, sim_time_s: float) -> None:
         """Start a step: later calls are stamped with it; pushes buffers every few steps."""
-        if self._stream is None:
-            return
         with self._lock:
             due = step - self._last_flush_step >= self.config.flush_every_steps or (
                 time.monotonic() - self._last_flush_wall >= self.config.flush_every_s
@@ -340,8 +168,6 @@ class Recorder:
 
     def new_trial(self, index: int) -> None:
         """A new trial on the same robot starts at this step: its trajectories start afresh."""
-        if self._stream is None:
-            return
         with self._lock:
             if self._path_dirty:
                 self._log_paths()
@@ -360,11 +186,9 @@ class Recorder:
     # -- world ----------------------------------------------------------------------------
 
     def log_arena(
-        self, w_mm: float, h_mm: float, obstacles: list[np.ndarray], lamps: list[Point]
+        self, w_mm: float, h_mm: float, obstacles: Sequence[Any], lamps: Sequence[Point]
     ) -> None:
         """The arena outline, obstacle outlines and lamp positions (static)."""
-        if self._stream is None:
-            return
         rr = self._rr
         self._static("world", rr.Transform3D(translation=[0.0, h_mm, 0.0], scale=[1.0, -1.0, 1.0]))
         outline = [[0.0, 0.0], [w_mm, 0.0], [w_mm, h_mm], [0.0, h_mm], [0.0, 0.0]]
@@ -383,8 +207,6 @@ class Recorder:
 
     def log_pose(self, kind: str, pose: Pose) -> None:
         """A pose estimate ("truth", "camera" or "believed") as an arrow; grows its trajectory."""
-        if self._stream is None:
-            return
         if kind not in POSE_KINDS:
             raise ValueError(f"pose kind must be one of {POSE_KINDS}, got {kind!r}")
         vec = [ARROW_MM * math.cos(pose.theta_rad), ARROW_MM * math.sin(pose.theta_rad)]
@@ -404,8 +226,6 @@ class Recorder:
 
     def log_target(self, target: Point) -> None:
         """The target the robot is driving to."""
-        if self._stream is None:
-            return
         with self._lock:
             self._row(
                 "world/target",
@@ -421,8 +241,6 @@ class Recorder:
         self, commanded: WheelSpeeds | None, measured: WheelSpeeds | None = None
     ) -> None:
         """Commanded and/or measured wheel speeds, Khepera units (None: not this step)."""
-        if self._stream is None:
-            return
         rr = self._rr
         with self._lock:
             for kind, speeds in (("commanded", commanded), ("measured", measured)):
@@ -435,8 +253,6 @@ class Recorder:
 
         An empty sequence means that kind was not read this step (nothing is logged for it).
         """
-        if self._stream is None:
-            return
         with self._lock:
             pose = self._reference_pose()
             for name, values, color in (
@@ -490,9 +306,7 @@ class Recorder:
         (the tracker's ``Detections``).
         The image is downscaled and encoded on a worker thread: do not modify it afterwards.
         """
-        if self._stream is None:
-            return
-        self._raise_worker_error()
+        self._encoder.raise_error()
         image = np.asarray(frame.image) if frame.image is not None else None
         if image is not None and (image.ndim not in (2, 3) or image.size == 0):
             image = None
@@ -500,7 +314,7 @@ class Recorder:
         wide = image is not None and width and image.shape[1] > width
         scale = width / image.shape[1] if wide else 1.0
         with self._lock:
-            stamp = (self._step, self._sim_s, self._wall_ns)
+            stamp = self._stamp()
             ok = observation.ok
             self._row("camera/tracked", (self._rr.Scalars,), scalars=1.0 if ok else 0.0)
             self._row(
@@ -518,7 +332,7 @@ class Recorder:
             if markers is not None:
                 self._log_markers(markers, scale)
         if image is not None:
-            self._frames.put((stamp, image))
+            self._encoder.put(stamp, image)
 
     def _log_markers(self, markers: Any, scale: float) -> None:
         if hasattr(markers, "ids") and hasattr(markers, "corners"):
@@ -537,40 +351,6 @@ class Recorder:
             colors=[(0, 255, 0)] * len(strips),
         )
 
-    def _encode_frames(self) -> None:
-        import cv2
-
-        params = [cv2.IMWRITE_JPEG_QUALITY, int(self.config.jpeg_quality)]
-        while True:
-            item = self._frames.get()
-            try:
-                if item is None:
-                    return
-                (step, sim_s, wall_ns), image = item
-                width = self.config.frame_width_px
-                if width and image.shape[1] > width:
-                    height = max(1, round(image.shape[0] * width / image.shape[1]))
-                    image = cv2.resize(image, (width, height), interpolation=cv2.INTER_AREA)
-                ok, jpeg = cv2.imencode(".jpg", image, params)
-                if not ok:
-                    raise RecordingError(f"cannot JPEG-encode a {image.shape} frame")
-                self._stream.send_columns(
-                    "camera/image",
-                    indexes=_indexes([step], [sim_s], [wall_ns]),
-                    columns=self._rr.EncodedImage.columns(
-                        blob=[jpeg.tobytes()], media_type=["image/jpeg"]
-                    ),
-                )
-            except BaseException as e:  # surfaced on the caller's thread at the next call
-                self._worker_error = e
-            finally:
-                self._frames.task_done()
-
-    def _raise_worker_error(self) -> None:
-        if self._worker_error is not None:
-            e, self._worker_error = self._worker_error, None
-            raise RecordingError(f"recording {self.path}: frame encoding failed: {e}") from e
-
     # -- EKM ------------------------------------------------------------------------------
 
     def log_ekm_decision(self, winner: int, fan_in: Any, fan_out: Any, query: Any) -> None:
@@ -579,8 +359,6 @@ class Recorder:
         ``fan_in``/``fan_out`` are the winner's weight vectors or the map's whole weight
         matrices (one row per neuron), of which the winner's row is logged.
         """
-        if self._stream is None:
-            return
         rr = self._rr
         w_in, w_out = _winner_row(fan_in, winner), _winner_row(fan_out, winner)
         q = np.asarray(query, dtype=np.float64).ravel()
@@ -599,20 +377,17 @@ class Recorder:
                         colors=(255, 0, 0),
                     )
 
-    def log_ekm_map(self, ekm: Any) -> None:
+    def log_ekm_map(self, ekm: ExtendedKohonenMap) -> None:
         """The map as the paper's Figure 4, at the current step (log again after adapting).
 
         ``ekm/map/input``: the lattice on the input plane (wl, wr) and, for a (theta, delta)
         map, each neuron's fan-out as an arrow; ``ekm/map/output``: the lattice on the output
         plane, the space backward mode searches. Both are drawn y up, the output plane square.
         """
-        if self._stream is None:
-            return
         rr = self._rr
         fan_in = np.asarray(ekm.fan_in, dtype=np.float64)
         fan_out = np.asarray(ekm.fan_out, dtype=np.float64)
-        rows = int(getattr(ekm, "rows", 1))
-        cols = int(getattr(ekm, "cols", len(fan_in) // max(rows, 1)))
+        rows, cols = ekm.rows, ekm.cols
         with self._lock:
             self._now()
             for name, weights in (("output", fan_out), ("input", fan_in)):
@@ -639,8 +414,6 @@ class Recorder:
 
     def log_serial(self, event: Any) -> None:
         """A driver TrafficEvent: the command and its reply; errors, retries, resyncs as WARN."""
-        if self._stream is None:
-            return
         command = str(event.command)
         reply = "" if event.reply is None else str(event.reply)
         error = "" if event.error is None else str(event.error)
@@ -667,8 +440,6 @@ class Recorder:
 
     def log_event(self, text: str, level: str = "INFO") -> None:
         """A free-text event; WARN and worse are sent at once, ERROR and worse also flushed."""
-        if self._stream is None:
-            return
         level = level.upper()
         if level not in LEVELS:
             raise ValueError(f"log level must be one of {LEVELS}, got {level!r}")
@@ -679,10 +450,8 @@ class Recorder:
             elif level == "WARN":
                 self._push()
 
-    def log_summary(self, summary: dict) -> None:
+    def log_summary(self, summary: Mapping[str, Any]) -> None:
         """What ran and its final numbers, as JSON on the static ``summary`` entity."""
-        if self._stream is None:
-            return
         text = json.dumps(summary, indent=2, sort_keys=True, default=_jsonable)
         rr = self._rr
         self._static(
@@ -697,37 +466,14 @@ class Recorder:
     def _static(self, entity: str, *archetypes: Any) -> None:
         self._stream.log(entity, *archetypes, static=True)
 
-    def _row(self, entity: str, archetypes: tuple, many: int | None = None, **values: Any) -> None:
-        """Queue one row of ``entity`` at the current step (``many`` instances, or one)."""
-        buf = self._buffers.get(entity)
-        if buf is None:
-            buf = self._buffers[entity] = _Columns(archetypes, partitioned=many is not None)
-        buf.steps.append(self._step)
-        buf.sim_s.append(self._sim_s)
-        buf.wall_ns.append(self._wall_ns)
-        buf.lengths.append(1 if many is None else many)
-        for k, v in values.items():
-            col = buf.values.setdefault(k, [])
-            if many is None:
-                col.append(v)
-            else:
-                col.extend(v if not isinstance(v, tuple) else [v] * many)
+    def _stamp(self) -> Stamp:
+        return (self._step, self._sim_s, self._wall_ns)
 
-    def _send(self, entity: str, buf: _Columns, index_cache: dict) -> None:
-        key = (*buf.steps, *buf.wall_ns)
-        indexes = index_cache.get(key)
-        if indexes is None:
-            indexes = index_cache[key] = _indexes(buf.steps, buf.sim_s, buf.wall_ns)
-        columns: list[Any] = []
-        for archetype in buf.archetypes:
-            fields = archetype_fields(archetype, buf.values)
-            if not fields:
-                continue
-            cols = archetype.columns(**fields)
-            if buf.partitioned:
-                cols = cols.partition(buf.lengths)
-            columns.extend(cols)
-        self._stream.send_columns(entity, indexes=indexes, columns=columns)
+    def _row(
+        self, entity: str, archetypes: tuple[Any, ...], many: int | None = None, **values: Any
+    ) -> None:
+        """Queue one row of ``entity`` at the current step (``many`` instances, or one)."""
+        self._columns.row(entity, archetypes, self._stamp(), many, **values)
 
     def _log_paths(self) -> None:
         self._now()
@@ -741,26 +487,27 @@ class Recorder:
     def _push(self) -> None:
         """Hand every buffered row to rerun (which writes it out on its own threads)."""
         with self._lock:
-            buffers, self._buffers = self._buffers, {}
-            index_cache: dict = {}
-            for entity, buf in buffers.items():
-                self._send(entity, buf, index_cache)
+            self._columns.send(self._stream)
             self._last_flush_step = self._step
             self._last_flush_wall = time.monotonic()
 
+    def _send_frame(self, stamp: Stamp, jpeg: bytes) -> None:
+        step, sim_s, wall_ns = stamp
+        self._stream.send_columns(
+            "camera/image",
+            indexes=time_indexes([step], [sim_s], [wall_ns]),
+            columns=self._rr.EncodedImage.columns(blob=[jpeg], media_type=["image/jpeg"]),
+        )
+
     def flush(self) -> None:
         """Send every buffered row and frame and wait until the file has them."""
-        if self._stream is None:
-            return
         self._push()
-        if self._frames is not None and self._worker is not None and self._worker.is_alive():
-            self._frames.join()
-        self._raise_worker_error()
+        self._encoder.join()
         self._stream.flush()
 
     def close(self) -> None:
         """Flush everything, finish the file (footer) and detach the sinks. Idempotent."""
-        if self._stream is None or self._closed:
+        if self._closed:
             return
         self._closed = True
         try:
@@ -769,39 +516,9 @@ class Recorder:
                     self._log_paths()
             self.flush()
         finally:
-            if self._worker is not None:
-                self._frames.put(None)
-                self._worker.join(timeout=10.0)
+            self._encoder.close()
             with contextlib.suppress(Exception):
                 self._stream.disconnect()
-
-
-ARCHETYPE_FIELDS: dict[str, tuple[str, ...]] = {
-    "Scalars": ("scalars",),
-    "Arrows2D": ("origins", "vectors", "colors"),
-    "Points2D": ("positions", "radii", "colors"),
-    "TextLog": ("text", "level"),
-    "LineStrips2D": ("strips", "labels", "colors"),
-}
-
-
-def archetype_fields(archetype: Any, values: dict[str, list[Any]]) -> dict[str, Any]:
-    """The buffered columns that belong to ``archetype`` (AnyValues takes the rest)."""
-    name = archetype.__name__
-    if name == "AnyValues":
-        claimed = {f for fs in ARCHETYPE_FIELDS.values() for f in fs}
-        return {k: v for k, v in values.items() if k not in claimed}
-    return {k: values[k] for k in ARCHETYPE_FIELDS[name] if k in values}
-
-
-def _indexes(steps: list[int], sim_s: list[float], wall_ns: list[int]) -> list[Any]:
-    import rerun as rr
-
-    return [
-        rr.TimeColumn("step", sequence=np.asarray(steps, dtype=np.int64)),
-        rr.TimeColumn("sim_time", duration=np.asarray(sim_s, dtype=np.float64)),
-        rr.TimeColumn("wall_time", timestamp=np.asarray(wall_ns, dtype="datetime64[ns]")),
-    ]
 
 
 def _winner_row(weights: Any, winner: int) -> np.ndarray:
@@ -828,37 +545,3 @@ def _jsonable(value: Any) -> Any:
 
         return asdict(value)
     return str(value)
-
-
-def default_blueprint() -> Any:
-    """Arena view, camera view, time series, serial and event logs."""
-    import rerun.blueprint as rrb
-
-    return rrb.Blueprint(
-        rrb.Horizontal(
-            rrb.Vertical(
-                rrb.Spatial2DView(name="arena", origin="/", contents=["world/**"]),
-                rrb.TextLogView(name="serial", origin="serial/log"),
-                row_shares=[3, 1],
-            ),
-            rrb.Vertical(
-                rrb.Spatial2DView(name="camera", origin="camera"),
-                rrb.TimeSeriesView(name="wheel speeds", origin="speeds"),
-                rrb.TimeSeriesView(name="proximity", origin="sensors/proximity"),
-                rrb.TimeSeriesView(name="ambient", origin="sensors/ambient"),
-                rrb.Tabs(
-                    rrb.TextLogView(name="events", origin="events"),
-                    rrb.Spatial2DView(
-                        name="EKM map (Figure 4)", origin="ekm/map", contents=["ekm/map/input/**"]
-                    ),
-                    rrb.Spatial2DView(
-                        name="EKM fan-out", origin="ekm/map", contents=["ekm/map/output/**"]
-                    ),
-                    rrb.TimeSeriesView(name="EKM", origin="ekm", contents=["ekm/winner"]),
-                    rrb.TextDocumentView(name="summary", origin="summary"),
-                ),
-            ),
-            column_shares=[3, 2],
-        ),
-        collapse_panels=False,
-    )

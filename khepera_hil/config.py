@@ -1,0 +1,79 @@
+"""Typed configurations: what robot to open and how to record it, as plain values.
+
+Commands turn their options into these in one place, a notebook writes them directly, and
+``khepera_hil.make_robot`` builds the robot one describes. Kept free of heavy imports.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from drivers.units import DEFAULT_PULSE_MM
+
+if TYPE_CHECKING:
+    from sim.world_config import WorldConfig
+
+DEFAULT_CAMERA_PX = (1280, 720)
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    """A real Khepera (``port`` and ``camera``) or the built-in emulator (``emulator=True``).
+
+    Hardware: ``port`` is a serial port or pyserial URL, ``pulse_mm`` the odometry's wheel
+    travel per pulse (by calibration; nominally 0.08 mm), ``camera`` a device index, video file,
+    stream URL or image folder, ``intrinsics`` the camera's calibration file. Both: ``layout``
+    a marker layout JSON and ``arena_mm`` the floor size (the layout's when None). Emulator:
+    ``world`` a world TOML file or a ``WorldConfig`` (None: the default world), ``seed``,
+    ``realism`` ("none": ideal, "lab": as imperfect as a lab; None: the world's ``[realism]``
+    table, else none), ``camera_px`` the
+    synthetic camera's size and ``transport`` "pty" (a real serial line) or "inprocess".
+    """
+
+    port: str | None = None
+    baud: int = 9600
+    pulse_mm: float = DEFAULT_PULSE_MM
+    camera: str | None = None
+    intrinsics: Path | None = None
+    layout: Path | None = None
+    arena_mm: tuple[float, float] | None = None
+    emulator: bool = False
+    world: str | Path | WorldConfig | None = None
+    seed: int = 0
+    realism: str | None = None
+    camera_px: tuple[int, int] = DEFAULT_CAMERA_PX
+    transport: str = "pty"
+
+    def __post_init__(self) -> None:
+        if self.emulator and self.port:
+            raise ValueError("give either a port (a real robot) or the emulator, not both")
+        if not self.emulator and not self.port:
+            raise ValueError("say which robot: a port and a camera, or the emulator")
+        if self.port and self.realism:
+            raise ValueError("realism is for the emulator; a real robot brings its own")
+        if self.port and not self.camera:
+            raise ValueError("a real robot needs a camera source (the overhead camera)")
+        if self.transport not in ("pty", "inprocess"):
+            raise ValueError(f"transport must be pty or inprocess, got {self.transport!r}")
+
+
+@dataclass(frozen=True)
+class RecorderConfig:
+    """Where a run is recorded, and how much and how often it is pushed to the sinks.
+
+    ``record`` False records nothing; ``path`` is the .rrd file (None: a timestamped file
+    under ``runs/``); ``spawn`` also opens a live viewer, ``connect`` sends to a running one.
+    """
+
+    record: bool = True
+    path: Path | None = None
+    spawn: bool = False
+    connect: str | None = None
+    flush_every_steps: int = 50
+    flush_every_s: float = 1.0
+    path_every_steps: int = 10
+    frame_width_px: int | None = 640
+    jpeg_quality: int = 80
+    frame_queue: int = 8

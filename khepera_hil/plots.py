@@ -1,0 +1,99 @@
+"""The paper's Figures 6 and 7 drawn from the experiments' runs (Figure 4 is in ``figures``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from khepera_hil.experiments.fig6 import Metrics, Run
+    from khepera_hil.robot import Point
+    from sim.world_config import WorldConfig
+
+
+def plot_fig6(
+    all_runs: dict[str, list[Run]],
+    metrics: dict[str, Metrics],
+    path: Path,
+    shown: int = 4,
+    *,
+    arena_mm: tuple[float, float] = (1000.0, 750.0),
+) -> Path:
+    """Trajectory panels like the paper's Figure 6: start, target, true and believed paths."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(all_runs)
+    cols = 3
+    rows = -(-len(names) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.4 * rows), squeeze=False)
+    for ax, name in zip(axes.flat, names, strict=False):
+        for i, run in enumerate(all_runs[name][:shown]):
+            colour = f"C{i}"
+            t = np.array([(p.x_mm, p.y_mm) for p in run.truth])
+            ax.plot(t[:, 0], t[:, 1], "-", color=colour, lw=1.4)
+            if len(run.believed) > 1:
+                b = np.array([(p.x_mm, p.y_mm) for p in run.believed])
+                ax.plot(b[:, 0], b[:, 1], "--", color=colour, lw=0.9, alpha=0.8)
+            ax.plot(run.start.x_mm, run.start.y_mm, "o", color=colour, ms=5)
+            ax.plot(run.target.x_mm, run.target.y_mm, "x", color=colour, ms=8, mew=2)
+        m = metrics[name]
+        ax.set_title(f"{name}\n15 mm: {m.success_15mm:.2f}  path x{m.path_ratio:.2f}", fontsize=9)
+        ax.set_xlim(0, arena_mm[0])
+        ax.set_ylim(0, arena_mm[1])
+        ax.set_aspect("equal")
+        ax.tick_params(labelsize=7)
+    for ax in axes.flat[len(names) :]:
+        ax.axis("off")
+    fig.suptitle("Figure 6: true paths (solid), believed paths (dashed), start o, target x")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_fig7(
+    world: WorldConfig,
+    paths: list[list[Point]],
+    moving: list[tuple[Point, Point]],
+    path: Path,
+) -> Path:
+    """Light-following paths around the obstacles, and the chase of the moving lamp."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.3))
+    outlines = [o.outline() for o in world.obstacles]
+    for ax in axes:
+        for o in outlines:
+            if len(o) > 2:
+                ax.fill(o[:, 0], o[:, 1], color="0.6")
+            else:
+                ax.plot(o[:, 0], o[:, 1], "-", color="0.4", lw=3)
+        ax.set_xlim(0, world.arena_w_mm)
+        ax.set_ylim(0, world.arena_h_mm)
+        ax.set_aspect("equal")
+    lamp = world.lamps[0]
+    axes[0].plot(lamp.x_mm, lamp.y_mm, "*", color="gold", ms=16, mec="k")
+    for i, p in enumerate(paths):
+        xy = np.array([(q.x_mm, q.y_mm) for q in p])
+        axes[0].plot(xy[:, 0], xy[:, 1], "-", color=f"C{i % 10}", lw=1)
+        axes[0].plot(xy[0, 0], xy[0, 1], "o", color=f"C{i % 10}", ms=4)
+    axes[0].set_title("light following from shadowed starts")
+    if moving:
+        r = np.array([(a.x_mm, a.y_mm) for a, _ in moving])
+        lp = np.array([(b.x_mm, b.y_mm) for _, b in moving])
+        axes[1].plot(lp[:, 0], lp[:, 1], "-", color="gold", lw=3, label="lamp")
+        axes[1].plot(r[:, 0], r[:, 1], "-", color="C0", lw=1, label="robot")
+        axes[1].legend(fontsize=8)
+    axes[1].set_title("following a moving lamp")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
