@@ -6,7 +6,7 @@ import argparse
 import sys
 from typing import Any
 
-from khepera_hil.argtypes import positive_float, positive_int
+from khepera_hil.commands._argtypes import positive_float, positive_int
 
 DESCRIPTION = (
     "Drive from the keyboard in a terminal: arrows or W/A/S/D drive forward, back and turn on "
@@ -19,7 +19,7 @@ DESCRIPTION = (
 
 
 def register(subparsers: Any) -> None:
-    from khepera_hil.connect import add_robot_args
+    from khepera_hil.commands._options import add_robot_args
 
     p = subparsers.add_parser(
         "teleop", help="drive the robot from the keyboard", description=DESCRIPTION
@@ -36,7 +36,7 @@ def register(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from khepera_hil.connect import check_robot_args, open_robot
+    from khepera_hil.commands._options import check_robot_args, open_robot
     from khepera_hil.teleop import TeleopConfig, Terminal, teleop
 
     check_robot_args(args.parser, args)
