@@ -65,7 +65,8 @@ class Loop:
         proximity, ambient = robot.read_proximity(), robot.read_ambient()
         frame = self.camera.read()
         obs = self.tracker.track(frame)
-        rec.log_frame(frame, obs, self.tracker.detections)
+        found = self.tracker.detections
+        rec.log_frame(frame, obs, list(zip(found.ids, found.corners, strict=True)))
         if obs.robot is not None:
             rec.log_pose("camera", obs.robot)
         rec.log_target(world.target)

@@ -36,8 +36,8 @@ class RobotConfig:
     baud: int = 9600
     pulse_mm: float = DEFAULT_PULSE_MM
     camera: str | None = None
-    intrinsics: Path | None = None
-    layout: Path | None = None
+    intrinsics: str | Path | None = None
+    layout: str | Path | None = None
     arena_mm: tuple[float, float] | None = None
     emulator: bool = False
     world: str | Path | WorldConfig | None = None
@@ -68,7 +68,7 @@ class RecorderConfig:
     """
 
     record: bool = True
-    path: Path | None = None
+    path: str | Path | None = None
     spawn: bool = False
     connect: str | None = None
     flush_every_steps: int = 50

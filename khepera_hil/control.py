@@ -377,15 +377,18 @@ class _Adapter:
 def goto(
     robot: Robot,
     steering: Steering,
-    target: Point | None = None,
+    target: Point | tuple[float, float] | None = None,
     config: GotoConfig | None = None,
     on_step: Callable[[StepRecord], None] | None = None,
 ) -> GotoResult:
-    """Drive to ``target`` (None: the target marker the camera sees); the robot ends stopped.
+    """Drive to ``target`` (a Point or any (x, y) pair in mm; None: the target marker the camera
+    sees); the robot ends stopped.
 
     ``on_step`` sees each step's record once its speeds have run (experiments read the
     world's ground truth there; the controller never does).
     """
+    if target is not None and not isinstance(target, Point):
+        target = Point(*target)
     loop = _GotoLoop(robot, steering, target, config or GotoConfig(), on_step)
     try:
         loop.run()

@@ -123,7 +123,8 @@ class Rig(Robot):
             return obs
         obs = self.tracker.track(frame)
         self.last_frame, self.last_observation = frame, obs
-        self.recorder.log_frame(frame, obs, self.tracker.detections)
+        found = self.tracker.detections
+        self.recorder.log_frame(frame, obs, list(zip(found.ids, found.corners, strict=True)))
         if obs.robot is not None:
             self.recorder.log_pose("camera", obs.robot)
         return obs

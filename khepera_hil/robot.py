@@ -179,8 +179,13 @@ class RunLog:
     def log_sensors(self, proximity: Sequence[int], ambient: Sequence[int]) -> None:
         """Proximity and ambient readings (an empty sequence: not read this step)."""
 
-    def log_frame(self, frame: Frame, observation: Observation, markers: Any = None) -> None:
-        """A camera frame, its detected markers and the tracking status."""
+    def log_frame(
+        self,
+        frame: Frame,
+        observation: Observation,
+        markers: Sequence[tuple[int, Any]] | None = None,
+    ) -> None:
+        """A camera frame, its detected markers ((id, 4 x 2 px corners) pairs), the status."""
 
     def log_ekm_decision(self, winner: int, fan_in: Any, fan_out: Any, query: Any) -> None:
         """Which neuron won a decision, its weights and the query."""

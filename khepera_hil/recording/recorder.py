@@ -13,6 +13,7 @@ readable up to about its last second. A run without a recorder logs to the contr
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import math
 import sys
@@ -298,13 +299,12 @@ class Recorder(RunLog):
         self,
         frame: Frame,
         observation: Observation,
-        markers: Any = None,
+        markers: Sequence[tuple[int, Any]] | None = None,
     ) -> None:
         """A camera frame (JPEG, off-thread), the detected markers' outlines and tracking status.
 
-        ``markers``: (id, corners (4, 2) px) pairs, or an object with ``ids`` and ``corners``
-        (the tracker's ``Detections``).
-        The image is downscaled and encoded on a worker thread: do not modify it afterwards.
+        ``markers``: (id, corners (4, 2) px) pairs. The image is downscaled and encoded on a
+        worker thread: do not modify it afterwards.
         """
         self._encoder.raise_error()
         image = np.asarray(frame.image) if frame.image is not None else None
@@ -334,9 +334,7 @@ class Recorder(RunLog):
         if image is not None:
             self._encoder.put(stamp, image)
 
-    def _log_markers(self, markers: Any, scale: float) -> None:
-        if hasattr(markers, "ids") and hasattr(markers, "corners"):
-            markers = zip(markers.ids, markers.corners, strict=True)
+    def _log_markers(self, markers: Sequence[tuple[int, Any]], scale: float) -> None:
         strips, labels = [], []
         for marker_id, corners in markers:
             pts = np.asarray(corners, dtype=np.float64).reshape(-1, 2) * scale
@@ -417,7 +415,7 @@ class Recorder(RunLog):
         command = str(event.command)
         reply = "" if event.reply is None else str(event.reply)
         error = "" if event.error is None else str(event.error)
-        attempt = int(getattr(event, "attempt", 1))
+        attempt = int(event.attempt)
         text = f"{command} -> {reply}" if not error else f"{command} !! {error}"
         if attempt == 0:
             text += " (resync probe)"
@@ -540,8 +538,6 @@ def _jsonable(value: Any) -> Any:
         return value.tolist()
     if isinstance(value, Path):
         return str(value)
-    if hasattr(value, "__dataclass_fields__"):
-        from dataclasses import asdict
-
-        return asdict(value)
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return dataclasses.asdict(value)
     return str(value)

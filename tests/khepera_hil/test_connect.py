@@ -1,56 +1,42 @@
-"""Robot options on the command line: which robot, and clear refusals."""
+"""make_robot: one config-driven factory for the emulator and a real Khepera."""
 
 from __future__ import annotations
 
-import argparse
-from pathlib import Path
-
 import pytest
 
-from khepera_hil.commands._options import add_robot_args, check_robot_args, open_robot
+from khepera_hil import RobotConfig, make_robot
+from khepera_hil.control import AnalyticSteering, GotoReason, goto
+from khepera_hil.rig import EmulatedRig
+from khepera_hil.robot import DEFAULT_ARENA_MM, LinkError, Pose
 
 
-def _parse(*argv: str) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(prog="t")
-    add_robot_args(parser)
-    args = parser.parse_args(argv)
-    check_robot_args(parser, args)
-    return args
+def test_the_emulator_from_a_config_drives_to_a_plain_xy_pair():
+    config = RobotConfig(
+        emulator=True, world="open", camera_px=(640, 480), transport="inprocess", seed=2
+    )
+    with make_robot(config) as robot:
+        assert isinstance(robot, EmulatedRig)  # ground truth only through the emulated type
+        assert robot.arena_mm == DEFAULT_ARENA_MM
+        assert not robot.recorder.enabled
+        robot.world.set_pose(Pose(300.0, 300.0, 0.0))
+        result = goto(robot, AnalyticSteering(), (400.0, 300.0))
+        assert result.reason is GotoReason.ARRIVED and result.target is not None
+        assert robot.world.pose().point.distance_to(result.target) < 15.0
 
 
-@pytest.mark.parametrize(
-    ("argv", "message"),
-    [
-        ((), "say which robot"),
-        (("--port", "/dev/null", "--emulator"), "not both"),
-        (("--port", "/dev/ttyUSB0"), "--port needs --camera"),
-        (("--emulator", "--camera-size", "big"), "WIDTHxHEIGHT"),
-        (("--emulator", "--arena", "1000by750"), "WIDTHxHEIGHT"),
-        (("--emulator", "--seed", "-1"), "argument --seed: -1 must be a seed >= 0"),
-        (("--port", "/dev/ttyUSB0", "--baud", "1234"), "invalid choice: 1234"),
-        (("--emulator", "--layout", "bad-layout.json"), "bad-layout.json: robot_id 10"),
-    ],
-)
-def test_bad_robot_options_are_refused(argv, message, capsys, tmp_path, monkeypatch):
-    monkeypatch.chdir(tmp_path)
-    if "--layout" in argv:
-        Path(argv[-1]).write_text('{"robot_id": 10}')
-    with pytest.raises(SystemExit) as e:
-        _parse(*argv)
-    assert e.value.code == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert message in err[-1] and not any("Traceback" in line for line in err)
+def test_a_config_names_its_arena_and_refuses_contradictions():
+    config = RobotConfig(emulator=True, arena_mm=(800.0, 600.0), transport="inprocess")
+    assert config.arena_mm == (800.0, 600.0)
+    with pytest.raises(ValueError, match="not both"):
+        RobotConfig(port="/dev/ttyUSB0", camera="0", emulator=True)
+    with pytest.raises(ValueError, match="say which robot"):
+        RobotConfig()
+    with pytest.raises(ValueError, match="needs a camera"):
+        RobotConfig(port="/dev/ttyUSB0")
+    with pytest.raises(ValueError, match="realism is for the emulator"):
+        RobotConfig(port="/dev/ttyUSB0", camera="0", realism="lab")
 
 
-def test_emulator_option_opens_a_recorded_pty_robot(tmp_path):
-    args = _parse("--emulator", "--camera-size", "320x240", "--rrd", str(tmp_path / "r.rrd"))
-    with open_robot(args, "test") as robot:
-        assert robot.driver.port_name.startswith("/dev/")
-        assert len(robot.read_proximity()) == 8
-    assert (tmp_path / "r.rrd").stat().st_size > 0
-
-
-def test_missing_port_is_a_clear_error():
-    args = _parse("--port", "/dev/does-not-exist", "--camera", "0", "--no-record")
-    with pytest.raises(Exception, match="does-not-exist"):
-        open_robot(args, "test")
+def test_a_real_robot_on_a_missing_port_is_a_link_error():
+    with pytest.raises(LinkError, match="does-not-exist"):
+        make_robot(RobotConfig(port="/dev/does-not-exist", camera="0"))
