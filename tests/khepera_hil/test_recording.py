@@ -386,6 +386,7 @@ def test_saving_and_viewing_live_at_once_both_get_the_whole_run(tmp_path):
         [sys.executable, "-m", "rerun", "--save", str(viewed), "--port", str(port)],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
+        start_new_session=True,  # the wrapper runs rerun's native server as its child
     )
     try:
         deadline = time.monotonic() + 30.0
@@ -411,5 +412,5 @@ def test_saving_and_viewing_live_at_once_both_get_the_whole_run(tmp_path):
         np.testing.assert_array_equal(live.poses("truth")[1], saved.poses("truth")[1])
         assert live.recording_id == saved.recording_id
     finally:
-        viewer.kill()
+        os.killpg(viewer.pid, signal.SIGKILL)  # the wrapper and the server it started
         viewer.wait(timeout=30)
