@@ -24,8 +24,6 @@ from __future__ import annotations
 import contextlib
 import json
 import os
-import sys
-import time
 import zipfile
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
@@ -114,22 +112,6 @@ def exponential_decay(start: float, end: float, steps: int) -> np.ndarray:
     """``start * (end / start) ** (t / t_max)`` for t = 0 .. steps - 1 (t_max = steps - 1)."""
     t_max = max(steps - 1, 1)
     return start * (end / start) ** (np.arange(steps) / t_max)
-
-
-def stderr_progress(label: str = "training", stream: Any = None) -> ProgressCallback:
-    """A progress callback that rewrites one status line on stderr (no tqdm needed)."""
-    out = stream if stream is not None else sys.stderr
-    started = time.monotonic()
-
-    def report(done: int, total: int) -> None:
-        elapsed = time.monotonic() - started
-        end = "\n" if done >= total else ""
-        out.write(
-            f"\r{label}: {100 * done // max(total, 1):3d}% ({done}/{total}) {elapsed:.1f}s{end}"
-        )
-        out.flush()
-
-    return report
 
 
 class ExtendedKohonenMap:
@@ -746,5 +728,4 @@ __all__ = [
     "Schedule",
     "ShapeError",
     "exponential_decay",
-    "stderr_progress",
 ]

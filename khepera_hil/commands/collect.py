@@ -61,6 +61,7 @@ def run(args: argparse.Namespace) -> int:
     from khepera_hil.collect import CollectConfig, collect
     from khepera_hil.commands._options import check_robot_args, open_robot, robot_description
     from khepera_hil.dataset import DatasetWriter, count_examples
+    from khepera_hil.progress import Progress
 
     check_robot_args(args.parser, args)
     out = Path(args.out)
@@ -86,7 +87,8 @@ def run(args: argparse.Namespace) -> int:
             seed=args.seed,
         )
         start = writer.count
-        stats = collect(robot, writer, config, progress=stderr_progress())
+        with Progress("collected", total=config.n, unit="example") as bar:
+            stats = collect(robot, writer, config, progress=_reporting(bar))
     print(
         f"collect: {start + stats.recorded} examples in {out} ({stats.recorded} new, "
         f"{stats.discarded} discarded without the robot, {stats.recoveries} moves away from "
@@ -95,18 +97,10 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def stderr_progress():
-    """Print 'collected k/n' on stderr about 50 times over a run."""
+def _reporting(bar: Any) -> Any:
+    """collect's (done, total, stats) callback as progress showing the discarded count."""
 
-    def report(done: int, total: int, stats) -> None:
-        if done == total or done % max(total // 50, 1) == 0:
-            print(
-                f"\rcollected {done}/{total} (discarded {stats.discarded})",
-                end="",
-                file=sys.stderr,
-                flush=True,
-            )
-            if done == total:
-                print(file=sys.stderr)
+    def report(done: int, total: int, stats: Any) -> None:
+        bar.update(done, total, status=f"discarded {stats.discarded}")
 
     return report

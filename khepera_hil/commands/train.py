@@ -64,7 +64,8 @@ def run(args: argparse.Namespace) -> int:
         read_examples,
         read_metadata,
     )
-    from khepera_hil.ekm import ExtendedKohonenMap, stderr_progress
+    from khepera_hil.ekm import ExtendedKohonenMap
+    from khepera_hil.progress import Progress
 
     X, Y = read_examples(args.dataset)
     provenance = read_metadata(args.dataset)  # robot, world or port, camera, seed, date, ...
@@ -89,7 +90,8 @@ def run(args: argparse.Namespace) -> int:
         output_units=("rad", "mm"),
     )
     print(f"training a {rows}x{cols} map on {len(train)} examples", file=sys.stderr)
-    ekm.fit(X[train], Y[train], steps=args.steps, progress=stderr_progress("training"))
+    with Progress("training", unit="step") as bar:
+        ekm.fit(X[train], Y[train], steps=args.steps, progress=bar.callback)
     ekm.provenance = {"dataset": str(args.dataset), "examples": len(X), **provenance}
     ekm.save(args.out)
     quality = ekm.quality(X[train], Y[train])

@@ -18,7 +18,6 @@ from khepera_hil.ekm import (
     Schedule,
     ShapeError,
     exponential_decay,
-    stderr_progress,
 )
 
 AXLE_MM = 53.0
@@ -342,17 +341,12 @@ def test_bad_model_files_give_model_file_errors(trained, tmp_path):
     assert zipfile.is_zipfile(good)
 
 
-def test_progress_reports_until_done(capsys):
+def test_progress_reports_until_done():
     X, Y = examples(300)
     calls = []
     ExtendedKohonenMap(3, 3, 2, 2).fit(X, Y, steps=5000, progress=lambda d, t: calls.append((d, t)))
     assert calls[-1] == (5000, 5000)
     assert [d for d, _ in calls] == sorted(d for d, _ in calls) and len(calls) >= 2
-    report = stderr_progress("training")
-    report(5, 10)
-    report(10, 10)
-    err = capsys.readouterr().err
-    assert "50%" in err and "100% (10/10)" in err and err.endswith("\n")
 
 
 def test_default_steps_are_passes_over_the_examples():
