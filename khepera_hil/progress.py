@@ -14,6 +14,8 @@ any output (``ekm.fit(progress=bar.callback)``, ``collect(..., progress=...)``):
 
 from __future__ import annotations
 
+import io
+import os
 import sys
 import time
 from collections.abc import Callable
@@ -48,8 +50,16 @@ class Progress:
         self._closed = False
         self._bar: tqdm | None = None
         if _is_terminal(self._out):
+            sized = _width(self._out) > 0  # a terminal that reports no size (a bare pty) gets 80x24
             self._bar = tqdm(
-                total=total, desc=label, unit=unit, file=self._out, dynamic_ncols=True, leave=True
+                total=total,
+                desc=label,
+                unit=unit,
+                file=self._out,
+                dynamic_ncols=sized,
+                ncols=None if sized else 80,
+                nrows=None if sized else 24,
+                leave=True,
             )
 
     @property
@@ -137,3 +147,10 @@ def _is_terminal(stream: TextIO) -> bool:
         return stream.isatty()
     except (AttributeError, ValueError):  # no isatty, or a closed stream
         return False
+
+
+def _width(stream: TextIO) -> int:
+    try:
+        return os.get_terminal_size(stream.fileno()).columns
+    except (AttributeError, ValueError, OSError, io.UnsupportedOperation):
+        return 0

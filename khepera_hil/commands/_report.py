@@ -1,15 +1,8 @@
-"""Terminal text several commands share: progress lines and where the recordings went."""
+"""Terminal text several commands share: where the recordings went (progress: progress.py)."""
 
 from __future__ import annotations
 
-import sys
-from collections.abc import Callable
 from pathlib import Path
-
-
-def stderr_progress(prefix: str = "experiment") -> Callable[[str], None]:
-    """Progress lines on stderr."""
-    return lambda text: print(f"{prefix}: {text}", file=sys.stderr, flush=True)
 
 
 def describe_recordings(directory: Path, since: float = 0.0) -> str:

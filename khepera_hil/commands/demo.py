@@ -57,8 +57,8 @@ def register(subparsers: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from khepera_hil import experiments as ex
-    from khepera_hil.commands._report import stderr_progress
     from khepera_hil.figures import plot_map
+    from khepera_hil.progress import Progress
 
     out = args.out or Path("runs") / f"demo-{datetime.now():%Y%m%d-%H%M%S}"
     out.mkdir(parents=True, exist_ok=True)
@@ -72,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
         workers=1,
         record_dir=recordings,
     )
-    progress = stderr_progress("demo")
+    progress = Progress("demo").note
     t0 = time.perf_counter()
     progress(f"writing everything under {out}/")
     ekm, model = ex.collect_and_train(out, config, progress)

@@ -71,7 +71,8 @@ def register(subparsers: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from khepera_hil import experiments as ex
-    from khepera_hil.commands._report import describe_recordings, stderr_progress
+    from khepera_hil.commands._report import describe_recordings
+    from khepera_hil.progress import Progress
 
     if args.no_record and args.record_dir:
         args.parser.error("give either --record-dir or --no-record, not both")
@@ -89,7 +90,7 @@ def run(args: argparse.Namespace) -> int:
         workers=args.workers or ex.default_workers(),
         record_dir=record_dir,
     )
-    progress = stderr_progress(f"experiment {args.figure}")
+    progress = Progress(f"experiment {args.figure}").note
     started = time.time()
     result: dict[str, Any]
     if args.figure == "fig6":

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import json
 import sys
+from pathlib import Path
 from typing import Any
 
 from khepera_hil.commands._argtypes import fraction, positive_int, seed_value
@@ -34,7 +36,11 @@ def register(subparsers: Any) -> None:
         default=0.1,
         help="share of examples held out to measure the forward error (0.1; 0 = train on all)",
     )
-    p.set_defaults(func=run)
+    p.add_argument("--force", action="store_true", help="overwrite --out if it exists")
+    p.add_argument(
+        "--json", action="store_true", help="print the model's quality as one JSON object"
+    )
+    p.set_defaults(func=run, parser=p)
 
 
 def parse_grid(text: str) -> tuple[int, int]:
@@ -67,6 +73,8 @@ def run(args: argparse.Namespace) -> int:
     from khepera_hil.ekm import ExtendedKohonenMap
     from khepera_hil.progress import Progress
 
+    if Path(args.out).exists() and not args.force:
+        args.parser.error(f"{args.out} exists; pass --force to overwrite it, or another --out")
     X, Y = read_examples(args.dataset)
     provenance = read_metadata(args.dataset)  # robot, world or port, camera, seed, date, ...
     order = np.random.default_rng(args.seed).permutation(len(X))
@@ -94,16 +102,47 @@ def run(args: argparse.Namespace) -> int:
         ekm.fit(X[train], Y[train], steps=args.steps, progress=bar.callback)
     ekm.provenance = {"dataset": str(args.dataset), "examples": len(X), **provenance}
     ekm.save(args.out)
-    quality = ekm.quality(X[train], Y[train])
-    print(f"model: {args.out} ({ekm.steps_trained} steps, seed {args.seed})")
-    print(f"quantisation error (normalised): {quality.quantization_error:.4f}")
-    print(f"topographic error: {quality.topographic_error:.4f}")
-    _print_rmse("training", ekm.forward_rmse(X[train], Y[train]), ekm.output_names)
-    if n_test:
-        _print_rmse(f"held-out ({n_test})", ekm.forward_rmse(X[test], Y[test]), ekm.output_names)
+    report = _quality(ekm, X, Y, train, test, args)
+    print(json.dumps(report) if args.json else _describe(report))
     return 0
 
 
-def _print_rmse(label: str, rmse: Any, names: tuple[str, ...]) -> None:
-    parts = ", ".join(f"{name} {value:.4g}" for name, value in zip(names, rmse, strict=True))
-    print(f"forward RMSE {label}: {parts}")
+def _quality(ekm: Any, X: Any, Y: Any, train: Any, test: Any, args: argparse.Namespace) -> dict:
+    """What train reports: the model, its quality, its forward RMSE (training and held out)."""
+    quality = ekm.quality(X[train], Y[train])
+
+    def rmse(rows: Any) -> dict[str, float] | None:
+        if not len(rows):
+            return None
+        values = ekm.forward_rmse(X[rows], Y[rows])
+        return {n: float(v) for n, v in zip(ekm.output_names, values, strict=True)}
+
+    return {
+        "model": str(args.out),
+        "grid": [ekm.rows, ekm.cols],
+        "steps": ekm.steps_trained,
+        "seed": args.seed,
+        "examples": len(train),
+        "held_out": len(test),
+        "quantization_error": float(quality.quantization_error),
+        "topographic_error": float(quality.topographic_error),
+        "forward_rmse_training": rmse(train),
+        "forward_rmse_held_out": rmse(test),
+    }
+
+
+def _describe(r: dict) -> str:
+    lines = [
+        f"model: {r['model']} ({r['steps']} steps, seed {r['seed']})",
+        f"quantisation error (normalised): {r['quantization_error']:.4f}",
+        f"topographic error: {r['topographic_error']:.4f}",
+        _rmse_line("training", r["forward_rmse_training"]),
+    ]
+    if r["forward_rmse_held_out"]:
+        lines.append(_rmse_line(f"held-out ({r['held_out']})", r["forward_rmse_held_out"]))
+    return "\n".join(lines)
+
+
+def _rmse_line(label: str, rmse: dict[str, float]) -> str:
+    parts = ", ".join(f"{name} {value:.4g}" for name, value in rmse.items())
+    return f"forward RMSE {label}: {parts}"

@@ -160,7 +160,7 @@ def test_collect_train_goto_from_the_command_line(tmp_path, capsys):
     assert main(["collect", "--n", "120", "--out", str(data), *robot]) == 0
     first = data.read_text().splitlines()
     printed = capsys.readouterr()
-    assert "collected 120/120" in printed.err and "120 examples" in printed.out
+    assert "collected: 120/120 example" in printed.err and "120 examples" in printed.out
     assert main(["collect", "--n", "150", "--out", str(data), "--resume", *robot]) == 0
     lines = data.read_text().splitlines()
     assert len(lines) == 151 and lines[:121] == first and len(set(lines)) == 151

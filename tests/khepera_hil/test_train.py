@@ -2,12 +2,20 @@
 
 from __future__ import annotations
 
+import contextlib
+import json
+import os
+import pty
+import subprocess
+import sys
+import tty
+
 import numpy as np
 import pytest
 from command_runner import run_command
 
 from khepera_hil.commands import train
-from khepera_hil.dataset import DatasetError, DatasetWriter, Example
+from khepera_hil.dataset import DatasetError, DatasetWriter, Example, read_examples
 from khepera_hil.ekm import ExtendedKohonenMap
 
 
@@ -102,3 +110,70 @@ def test_train_warns_about_a_thin_dataset(tmp_path, capsys, n, constant, warning
     out = tmp_path / "m.npz"
     assert main(["train", str(data), "--out", str(out), "--steps", "50", "--holdout", "0"]) == 0
     assert f"train: warning: {data}: {warning}" in capsys.readouterr().err
+
+
+def khepera(*argv: str, **kwargs) -> subprocess.CompletedProcess:
+    """The installed command line, as a user runs it (stdout and stderr are pipes)."""
+    return subprocess.run(
+        [sys.executable, "-m", "khepera_hil", *argv],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        **kwargs,
+    )
+
+
+def test_train_refuses_to_overwrite_a_model_unless_forced(tmp_path):
+    data = write_dataset(tmp_path / "data.csv", n=60)
+    model = tmp_path / "model.npz"
+    model.write_bytes(b"an earlier model")
+    refused = khepera("train", str(data), "--out", str(model), "--steps", "200")
+    assert refused.returncode == 2 and "model.npz exists" in refused.stderr
+    assert "--force" in refused.stderr and model.read_bytes() == b"an earlier model"
+    forced = khepera("train", str(data), "--out", str(model), "--steps", "200", "--force")
+    assert forced.returncode == 0, forced.stderr
+    assert ExtendedKohonenMap.load(model).steps_trained == 200
+
+
+def test_train_json_is_the_only_thing_on_stdout_and_progress_has_no_carriage_return(tmp_path):
+    data = write_dataset(tmp_path / "data.csv", n=100)
+    model = tmp_path / "model.npz"
+    run = khepera("train", str(data), "--out", str(model), "--steps", "2000", "--json")
+    assert run.returncode == 0, run.stderr
+    report = json.loads(run.stdout)  # the whole of stdout is one JSON object
+    assert report["model"] == str(model) and report["steps"] == 2000
+    assert report["held_out"] == 10 and set(report["forward_rmse_held_out"]) == {
+        "theta_rad",
+        "delta_mm",
+    }
+    assert report["topographic_error"] == pytest.approx(
+        ExtendedKohonenMap.load(model).quality(*read_examples(data)).topographic_error, abs=0.2
+    )
+    assert "\r" not in run.stderr and "\x1b" not in run.stderr  # stderr is a pipe: plain lines
+    assert run.stderr.splitlines()[-1].startswith("training: 2000/2000 step (100%)")
+
+
+def test_train_progress_is_a_live_bar_on_a_terminal(tmp_path):
+    data = write_dataset(tmp_path / "data.csv", n=100)
+    leader, follower = pty.openpty()
+    tty.setraw(follower)  # no newline translation: every \r seen is the program's
+    try:
+        argv = [sys.executable, "-m", "khepera_hil", "train", str(data), "--steps", "2000"]
+        proc = subprocess.run(
+            [*argv, "--out", str(tmp_path / "m.npz")],
+            stdout=subprocess.DEVNULL,
+            stderr=follower,
+            timeout=120,
+        )
+        os.close(follower)
+        follower = -1
+        seen = b""
+        with contextlib.suppress(OSError):  # EIO once the terminal's last writer has gone
+            while chunk := os.read(leader, 4096):
+                seen += chunk
+    finally:
+        os.close(leader)
+        if follower >= 0:
+            os.close(follower)
+    assert proc.returncode == 0
+    assert b"\r" in seen.replace(b"\r\n", b"") and b"2000/2000" in seen
