@@ -4,7 +4,8 @@ Markers are found with OpenCV's ArUco detector (sub-pixel corners). The corner m
 floor mapping fitted (and refitted when the camera is bumped); the robot marker's corners are
 mapped onto the plane of the marker, ``robot_height_mm`` above the floor, so the pose is the
 robot's floor position, free of parallax. In tracking mode the tracker looks in small regions
-around where the markers were and falls back to the whole frame when something is missing.
+around where the markers were and falls back to the whole frame only when it must: the robot
+is not where it was, a corner marker moved, or a marker vanished that the robot does not cover.
 """
 
 from __future__ import annotations
@@ -108,8 +109,8 @@ class Tracker:
 
     ``intrinsics`` None assumes an undistorted camera and corrects the robot marker's parallax
     approximately (an ideal pinhole with an estimated focal length). ``roi_tracking`` searches
-    around the last positions first; every ``full_frame_every`` frames the whole frame is
-    searched anyway.
+    around the last positions; while a marker is unaccounted for (no target seen, a corner
+    marker missing) the whole frame is searched every ``full_frame_every`` frames to find it.
     """
 
     def __init__(
@@ -185,17 +186,34 @@ class Tracker:
     # ------------------------------------------------------------ detection
 
     def _detect(self, image: np.ndarray) -> Detections:
-        """Search the regions around the markers' last positions; the whole frame when one of
-        them is not found there or a corner marker has moved (a bumped camera)."""
+        """Search the regions around the markers' last positions; the whole frame when they
+        will not do (see :meth:`_regions_do`)."""
         self._frames += 1
         if self._tracking():
-            rois, expected = self._rois(image.shape)
-            found = self._detect_in(image, rois)
-            if expected <= set(found.ids) and not self._corner_moved(found):
+            searches = self._rois(image.shape)
+            found = self._detect_in(image, [roi for _, roi in searches])
+            if self._regions_do(found, searches):
                 self._since_full += 1
                 return found
         self._since_full = 0
         return self._detect_in(image, None)
+
+    def _regions_do(self, found: Detections, searches: list[tuple[int, Roi]]) -> bool:
+        """The robot found in its region, no corner marker moved (a bumped camera), and every
+        other marker found in its region or where the robot now covers it (on the target)."""
+        ids = set(found.ids)
+        robot_id = self.layout.robot_id
+        if robot_id not in ids or self._corner_moved(found):
+            return False
+        robot = _bounds(found.of(robot_id)[0])
+        for marker_id, _ in searches:
+            if marker_id in ids or marker_id == robot_id:
+                continue
+            last = self._target_px if marker_id == self.layout.target_id else None
+            last = self._corner_px.get(marker_id, last)
+            if last is None or not _overlap(_bounds(last), robot):
+                return False
+        return True
 
     def _corner_moved(self, found: Detections) -> bool:
         tol = self.calibrator.move_tol_px
@@ -225,11 +243,13 @@ class Tracker:
         return Detections(det.ids, tuple(corners), det.rois, det.full_frame)
 
     def _tracking(self) -> bool:
+        """Region search: on when tracking, unless a missing marker is due its full search."""
+        missing = self._target_px is None or len(self._corner_px) < len(self.layout.corner_ids)
         return (
             self.roi_tracking
             and self.mapping is not None
             and len(self._robot_px) > 0
-            and self._since_full + 1 < self.full_frame_every
+            and not (missing and self._since_full + 1 >= self.full_frame_every)
         )
 
     def _detect_in(self, image: np.ndarray, rois: list[Roi] | None) -> Detections:
@@ -251,16 +271,16 @@ class Tracker:
         ids, corners = _dedupe(all_ids, all_corners)
         return Detections(ids, corners, tuple(rois), False)
 
-    def _rois(self, shape: tuple[int, ...]) -> tuple[list[Roi], set[int]]:
-        """Regions to search, and the markers that must turn up in them: the robot (where its
-        motion takes it), the target, and one corner marker per frame in turn."""
+    def _rois(self, shape: tuple[int, ...]) -> list[tuple[int, Roi]]:
+        """(marker id, region) to search: the robot (where its motion takes it), the target, and
+        one corner marker per frame in turn, each of which must turn up there."""
         h, w = shape[:2]
         last = self._robot_px[-1]
         side = float(np.linalg.norm(last[0] - last[2]))
         centre = last.mean(axis=0)
         motion = centre - self._robot_px[0].mean(axis=0) if len(self._robot_px) == 2 else 0.0
-        rois = [_box(centre + motion, 1.5 * side + float(np.linalg.norm(motion)), w, h)]
-        expected = {self.layout.robot_id}
+        reach = 1.5 * side + float(np.linalg.norm(motion))
+        searches = [(self.layout.robot_id, _box(centre + motion, reach, w, h))]
         floor = []
         if self._target_px is not None:
             floor.append((self.layout.target_id, self._target_px))
@@ -269,10 +289,8 @@ class Tracker:
             turn = ids[self._frames % len(ids)]
             floor.append((turn, self._corner_px[turn]))
         for marker_id, px in floor:
-            extent = float(np.abs(px.max(axis=0) - px.min(axis=0)).max())
-            rois.append(_box(px.mean(axis=0), 1.2 * extent, w, h))
-            expected.add(marker_id)
-        return rois, expected
+            searches.append((marker_id, _box(px.mean(axis=0), 1.2 * _extent(px), w, h)))
+        return searches
 
     # ------------------------------------------------------------ geometry
 
@@ -290,7 +308,10 @@ class Tracker:
             self._robot_px.append(robots[0])
         else:
             self._robot_px.clear()
-        self._target_px = targets[0] if len(targets) == 1 else None
+        if len(targets) == 1:
+            self._target_px = targets[0]
+        elif det.full_frame or targets:  # a region search keeps a target the robot covers
+            self._target_px = None
         if mapping is None:
             detail = f"no floor mapping: {self.calibrator.error}"
             return Observation(t_s, None, None, TrackingStatus.NO_CALIBRATION, detail, index)
@@ -360,6 +381,22 @@ def _dedupe(ids: list[int], corners: list[np.ndarray]) -> tuple[tuple[int, ...],
             kept_ids.append(i)
             kept.append(c)
     return tuple(kept_ids), tuple(kept)
+
+
+def _extent(corners: np.ndarray) -> float:
+    """A marker's size in pixels: the larger side of its corners' bounding box."""
+    return float(np.abs(corners.max(axis=0) - corners.min(axis=0)).max())
+
+
+def _bounds(corners: np.ndarray) -> Roi:
+    """The pixel box around a marker's corners."""
+    x0, y0 = np.floor(corners.min(axis=0)).astype(int)
+    x1, y1 = np.ceil(corners.max(axis=0)).astype(int) + 1
+    return int(x0), int(y0), int(x1), int(y1)
+
+
+def _overlap(a: Roi, b: Roi) -> bool:
+    return a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]
 
 
 def _box(centre: np.ndarray, half: float, w: int, h: int) -> Roi:

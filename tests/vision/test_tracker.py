@@ -309,3 +309,45 @@ def test_a_corner_marker_covered_while_tracking_costs_one_full_frame():
         full_frames += i >= 8 and tracker.detections.full_frame
     assert full_frames <= 2
     assert tracker.mapping.marker_ids == LAYOUT.corner_ids  # its average is still trusted
+
+
+def full_frames(tracker: Tracker, cam, poses, targets) -> list[int]:
+    """Frame numbers on which the tracker searched the whole frame."""
+    out = []
+    for i, (p, t) in enumerate(zip(poses, targets, strict=True)):
+        assert tracker.track(frame(cam.render(p, t), i)).ok
+        if tracker.detections.full_frame:
+            out.append(i)
+    return out
+
+
+def test_while_every_marker_is_where_it_was_the_whole_frame_is_searched_once():
+    cam = camera()
+    poses = drive(70, v_mm_s=150.0, omega=0.3)
+    tracker = Tracker(LAYOUT, intrinsics_of(cam), full_frame_every=10)
+    assert full_frames(tracker, cam, poses, [Point(700.0, 500.0)] * len(poses)) == [0]
+
+
+def test_a_robot_on_the_target_keeps_to_region_search():
+    cam = camera()
+    target = Point(600.0, 375.0)
+    poses = [Pose(500.0 + 10.0 * i, 375.0, 0.0) for i in range(11)] + [Pose(600.0, 375.0, 0.0)] * 4
+    tracker = Tracker(LAYOUT, intrinsics_of(cam))
+    obs, full = [], []
+    for i, p in enumerate(poses):
+        obs.append(tracker.track(frame(cam.render(p, target), i)))
+        full.append(tracker.detections.full_frame)
+    assert all(o.ok for o in obs) and full[0] and not any(full[9:])  # none while it is on it
+    assert obs[0].target.distance_to(target) < 1.0
+    assert obs[-1].target is None  # under the robot: not seen, and not searched for everywhere
+    away = tracker.track(frame(cam.render(Pose(450.0, 375.0, 0.0), target), 15))
+    assert away.target.distance_to(target) < 1.0  # seen again where it was
+
+
+def test_a_target_put_down_later_is_found_by_a_periodic_whole_frame_search():
+    cam = camera()
+    poses = drive(30, v_mm_s=150.0, omega=0.3)
+    targets = [None] * 12 + [Point(700.0, 500.0)] * 18
+    tracker = Tracker(LAYOUT, intrinsics_of(cam), full_frame_every=10)
+    assert full_frames(tracker, cam, poses, targets) == [0, 10, 20]
+    assert tracker.track(frame(cam.render(poses[-1], targets[-1]), 30)).target is not None
