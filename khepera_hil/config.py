@@ -59,6 +59,9 @@ class RobotConfig:
             raise ValueError(f"transport must be pty or inprocess, got {self.transport!r}")
 
 
+FRAME_KEEPING = ("thin", "all")
+
+
 @dataclass(frozen=True)
 class RecorderConfig:
     """Where a run is recorded, and how much and how often it is pushed to the sinks.
@@ -74,6 +77,19 @@ class RecorderConfig:
     flush_every_steps: int = 50
     flush_every_s: float = 1.0
     path_every_steps: int = 10
-    frame_width_px: int | None = 640
+    frames: str = "thin"
+    """Camera frames kept: "thin" keeps every ``frame_every``-th frame of a trial, its first
+    and last, and every frame the tracker failed on; "all" keeps every frame."""
+    frame_every: int = 10
+    frame_width_px: int | None = 320
+    """Frames wider than this are downscaled to it before encoding; None keeps full size."""
     jpeg_quality: int = 80
     frame_queue: int = 8
+
+    def __post_init__(self) -> None:
+        if self.frames not in FRAME_KEEPING:
+            raise ValueError(f"frames must be one of {FRAME_KEEPING}, got {self.frames!r}")
+        if self.frame_every < 1:
+            raise ValueError(f"frame_every must be at least 1, got {self.frame_every}")
+        if self.frame_width_px is not None and self.frame_width_px < 16:
+            raise ValueError(f"frame_width_px must be at least 16, got {self.frame_width_px}")

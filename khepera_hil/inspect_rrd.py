@@ -125,6 +125,7 @@ class RunSummary:
     retries: int
     resyncs: int
     camera_frames: int
+    images_kept: int
     camera_bytes: int
     frames_without_pose: int
     tracking_losses: int
@@ -330,7 +331,8 @@ def summarize(data: RecordingData) -> RunSummary:
         protocol_errors=len(errors),
         retries=sum(1 for a in attempts if a is not None and int(a) > 1),
         resyncs=sum(1 for a in attempts if a is not None and int(a) == 0),
-        camera_frames=len(data.series["camera/image"]) if "camera/image" in data.series else 0,
+        camera_frames=len(tracked),
+        images_kept=len(data.series["camera/image"]) if "camera/image" in data.series else 0,
         camera_bytes=int(data.blob_bytes.get("camera/image", 0)),
         frames_without_pose=int(np.sum(tracked < 0.5)),
         tracking_losses=_losses(tracked),
@@ -400,7 +402,8 @@ def format_summary(s: RunSummary) -> str:
         f"target      {_xy(s.target)}  final distance {mm(s.final_distance_mm)}",
         f"serial      {s.commands_sent} commands {s.commands_by_letter or ''}, "
         f"{s.protocol_errors} errors, {s.retries} retries, {s.resyncs} resyncs",
-        f"camera      {s.camera_frames} frames ({s.camera_bytes / 1e6:.1f} MB), "
+        f"camera      {s.camera_frames} frames, {s.images_kept} kept as images "
+        f"({s.camera_bytes / 1e6:.1f} MB), "
         f"{s.frames_without_pose} without a pose, {s.tracking_losses} tracking losses",
         f"events      {s.warnings} warnings",
     ]

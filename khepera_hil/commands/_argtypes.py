@@ -35,6 +35,7 @@ seed_value = ranged(int, lambda v: v >= 0, "a seed >= 0")
 positive_float = ranged(float, lambda v: v > 0, "positive")
 nonnegative_float = ranged(float, lambda v: v >= 0, ">= 0")
 fraction = ranged(float, lambda v: 0.0 <= v < 1.0, "in [0, 1)")
+frame_width = ranged(int, lambda v: v >= 16, "at least 16 pixels")
 
 
 def pixel_size(text: str) -> tuple[int, int]:

@@ -13,8 +13,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from drivers.protocol import BAUD_RATES
-from khepera_hil.commands._argtypes import pixel_size, positive_float, seed_value
-from khepera_hil.config import DEFAULT_CAMERA_PX, RecorderConfig, RobotConfig
+from khepera_hil.commands._argtypes import frame_width, pixel_size, positive_float, seed_value
+from khepera_hil.config import DEFAULT_CAMERA_PX, FRAME_KEEPING, RecorderConfig, RobotConfig
 from khepera_hil.lab import FIELDS, LAB_FILE, LabError, Setting, find_lab, resolve
 
 if TYPE_CHECKING:
@@ -49,12 +49,41 @@ def add_recording_args(parser: argparse.ArgumentParser) -> None:
         help=f"also send the run to a running viewer (e.g. {DEFAULT_VIEWER_URL})",
     )
     g.add_argument("--no-record", action="store_true", help="record nothing")
+    add_frame_args(g)
+
+
+def add_frame_args(parser: argparse.ArgumentParser | argparse._ArgumentGroup) -> None:
+    """Add --record-frames and --frame-width: how many camera frames a recording keeps."""
+    c = RecorderConfig()
+    parser.add_argument(
+        "--record-frames",
+        choices=FRAME_KEEPING,
+        default=c.frames,
+        help=f"thin: every {c.frame_every}th frame of a run, its first and last and every frame "
+        f"tracking failed on, {c.frame_width_px} px wide (default); all: every frame, full size",
+    )
+    parser.add_argument(
+        "--frame-width",
+        type=frame_width,
+        metavar="PX",
+        help=f"width of recorded frames (default {c.frame_width_px}; full size with all)",
+    )
+
+
+def frame_settings(args: argparse.Namespace) -> dict[str, object]:
+    """The RecorderConfig fields the options of :func:`add_frame_args` ask for."""
+    width = RecorderConfig().frame_width_px if args.record_frames == "thin" else None
+    return {"frames": args.record_frames, "frame_width_px": args.frame_width or width}
 
 
 def recorder_config(args: argparse.Namespace) -> RecorderConfig:
     """The recorder config the options of :func:`add_recording_args` ask for."""
     return RecorderConfig(
-        record=not args.no_record, path=args.rrd, spawn=args.spawn, connect=args.connect
+        record=not args.no_record,
+        path=args.rrd,
+        spawn=args.spawn,
+        connect=args.connect,
+        **frame_settings(args),
     )
 
 

@@ -9,6 +9,8 @@ from pathlib import Path
 from typing import Any
 
 from khepera_hil.commands._argtypes import positive_int, seed_value
+from khepera_hil.commands._options import add_frame_args, frame_settings
+from khepera_hil.config import RecorderConfig
 
 DEMO_EXAMPLES = 1000
 DEMO_PAIRS = 5
@@ -52,6 +54,7 @@ def register(subparsers: Any) -> None:
         help=f"shadowed starts for light following (default {DEMO_STARTS})",
     )
     p.add_argument("--no-record", action="store_true", help="write no rerun recordings")
+    add_frame_args(p)
     p.set_defaults(func=run)
 
 
@@ -71,6 +74,7 @@ def run(args: argparse.Namespace) -> int:
         transport="pty",
         workers=1,
         record_dir=recordings,
+        recording=RecorderConfig(**frame_settings(args)),
     )
     progress = Progress("demo").note
     t0 = time.perf_counter()

@@ -9,6 +9,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from khepera_hil.commands._argtypes import pixel_size, positive_float, positive_int, seed_value
+from khepera_hil.commands._options import add_frame_args, frame_settings
+from khepera_hil.config import RecorderConfig
 
 if TYPE_CHECKING:
     from khepera_hil.experiments import Fig6Result, Fig7Result
@@ -65,6 +67,7 @@ def register(subparsers: Any) -> None:
         help="where each run's rerun recording goes (default OUT/recordings)",
     )
     p.add_argument("--no-record", action="store_true", help="write no rerun recordings")
+    add_frame_args(p)
     p.add_argument("--json", action="store_true", help="also print the results as JSON")
     p.set_defaults(func=run, parser=p)
 
@@ -89,6 +92,7 @@ def run(args: argparse.Namespace) -> int:
         camera_px=args.camera_size,
         workers=args.workers or ex.default_workers(),
         record_dir=record_dir,
+        recording=RecorderConfig(**frame_settings(args)),
     )
     progress = Progress(f"experiment {args.figure}").note
     started = time.time()

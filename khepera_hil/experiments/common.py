@@ -9,11 +9,12 @@ from __future__ import annotations
 import os
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from khepera_hil.collect import CollectConfig, collect
+from khepera_hil.config import RecorderConfig
 from khepera_hil.robot import Pose
 
 if TYPE_CHECKING:
@@ -47,6 +48,8 @@ class ExperimentConfig:
     transport: str = "inprocess"
     record_dir: Path | None = None
     """Where each run's rerun recording goes (``<dir>/<run>.rrd``); None records nothing."""
+    recording: RecorderConfig = field(default_factory=RecorderConfig)
+    """How much each recording keeps (frames thinned and downscaled by default)."""
 
 
 def every_tenth(progress: Progress | None, label: str) -> Callable[[int, int], None]:
@@ -75,7 +78,8 @@ def emulated(
     from sim.camera import CameraConfig
 
     if recorder is None and config.record_dir is not None:
-        recorder = Recorder.open(name, path=Path(config.record_dir) / f"{name}.rrd")
+        path = Path(config.record_dir) / f"{name}.rrd"
+        recorder = Recorder.open(name, path=path, config=config.recording)
 
     w, h = config.camera_px
     camera = CameraConfig(width_px=w, height_px=h, seed=config.seed)

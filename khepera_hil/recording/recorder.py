@@ -84,6 +84,8 @@ class Recorder(RunLog):
         self._last_pose: dict[str, Pose] = {}
         self._tracked: bool | None = None
         self._closed = False
+        self._trial_frames = 0
+        self._held: tuple[Stamp, np.ndarray] | None = None  # the last frame, not kept (yet)
         self._encoder = FrameEncoder(self._send_frame, self.config, path)
 
     # -- construction ---------------------------------------------------------------------
@@ -170,6 +172,7 @@ class Recorder(RunLog):
     def new_trial(self, index: int) -> None:
         """A new trial on the same robot starts at this step: its trajectories start afresh."""
         with self._lock:
+            self._end_frames()
             if self._path_dirty:
                 self._log_paths()
             self._paths.clear()
@@ -304,7 +307,8 @@ class Recorder(RunLog):
         """A camera frame (JPEG, off-thread), the detected markers' outlines and tracking status.
 
         ``markers``: (id, corners (4, 2) px) pairs. The image is downscaled and encoded on a
-        worker thread: do not modify it afterwards.
+        worker thread: do not modify it afterwards. With ``config.frames`` "thin" only some
+        images are kept (the status and markers of every frame are).
         """
         self._encoder.raise_error()
         image = np.asarray(frame.image) if frame.image is not None else None
@@ -331,8 +335,26 @@ class Recorder(RunLog):
             self._tracked = ok
             if markers is not None:
                 self._log_markers(markers, scale)
+            keep = self._keeps(ok)
+            self._trial_frames += 1
+            if image is not None and not keep:
+                self._held = (stamp, image)
+                return
+            self._held = None
         if image is not None:
             self._encoder.put(stamp, image)
+
+    def _keeps(self, ok: bool) -> bool:
+        """Whether the frame about to be logged is kept (see ``RecorderConfig.frames``)."""
+        c = self.config
+        return c.frames == "all" or not ok or self._trial_frames % c.frame_every == 0
+
+    def _end_frames(self) -> None:
+        """A trial ends: keep its last frame if it was thinned out; the next trial starts."""
+        if self._held is not None:
+            self._encoder.put(*self._held)
+            self._held = None
+        self._trial_frames = 0
 
     def _log_markers(self, markers: Sequence[tuple[int, Any]], scale: float) -> None:
         strips, labels = [], []
@@ -510,6 +532,7 @@ class Recorder(RunLog):
         self._closed = True
         try:
             with self._lock:
+                self._end_frames()
                 if self._path_dirty:
                     self._log_paths()
             self.flush()

@@ -181,5 +181,5 @@ def record(path: Path, n_steps: int = 40, **config) -> LoggedRun:
 
 if __name__ == "__main__":  # the crash test's child: record, flush after step N, hang
     out, n, pause, hang = Path(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]), sys.argv[4]
-    rec = Recorder.open("crash", path=out, config=RecorderConfig(flush_every_steps=5))
+    rec = Recorder.open("crash", path=out, config=RecorderConfig(flush_every_steps=5, frames="all"))
     drive(rec, n, pause_after=pause, mode=hang)

@@ -64,7 +64,8 @@ def test_summary_matches_the_run(recorded):
     assert s.retries == len(RETRY_STEPS)
     assert s.resyncs == len(ERROR_STEPS)
     assert s.camera_frames == run.frames == 40
-    assert s.camera_bytes > 40 * 1000
+    assert s.images_kept == 9  # thinned: every 10th, the last and the 5 lost ones (20 twice)
+    assert s.camera_bytes > 9 * 1000
     assert s.frames_without_pose == len(LOST_FRAMES)
     assert s.tracking_losses == 3  # frames 5-7, 20 and 33
     assert s.warnings == 3

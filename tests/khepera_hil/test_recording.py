@@ -129,9 +129,63 @@ def test_serial_traffic_is_text_with_retries_and_errors_as_warnings(recorded):
     assert any(t.startswith("B -> b,5.02") and "resync" in t for t in texts)
 
 
+def test_frames_are_thinned_keeping_the_first_the_last_and_every_lost_one(recorded):
+    _path, run, data = recorded
+    kept = sorted(int(s) for s in data.series["camera/image"].steps)
+    every_tenth = set(range(0, run.frames, RecorderConfig().frame_every))
+    assert kept == sorted(every_tenth | LOST_FRAMES | {run.frames - 1})
+    assert len(data.series["camera/status"]) == run.frames  # every frame's status is there
+
+
+def test_frames_all_keeps_every_frame_at_full_size(tmp_path):
+    path = tmp_path / "all.rrd"
+    run = record(path, frames="all", frame_width_px=None)
+    data = read_recording(path)
+    assert len(data.series["camera/image"]) == run.frames
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        chunk = next(c for c in RrdReader(path).stream() if c.entity_path == "/camera/image")
+    blob = chunk.to_record_batch().column("EncodedImage:blob").to_pylist()[0][0]
+    assert cv2.imdecode(np.frombuffer(bytes(blob), np.uint8), cv2.IMREAD_COLOR).shape == (
+        240,
+        320,
+        3,
+    )
+
+
+def test_every_trial_keeps_its_first_and_last_frame(tmp_path):
+    path = tmp_path / "trials.rrd"
+    obs = Observation(0.0, Pose(1, 2, 0), None, TrackingStatus.OK)
+    image = np.zeros((48, 64, 3), np.uint8)
+    with Recorder.open("trials", path=path, config=RecorderConfig(frame_every=10)) as rec:
+        step = 0
+        for trial, frames in enumerate((3, 12, 1)):
+            rec.new_trial(trial)
+            for _ in range(frames):
+                rec.set_step(step, step)
+                rec.log_frame(Frame(image, step, step), obs)
+                step += 1
+    kept = sorted(int(s) for s in read_recording(path).series["camera/image"].steps)
+    assert kept == [0, 2, 3, 13, 14, 15]  # trial 0: 0..2, trial 1: 3..14 (3, 13; 14), 2: 15
+
+
+def test_frame_options_become_the_recorder_config():
+    thin = recorder_config(_parse([]))
+    assert (thin.frames, thin.frame_width_px) == ("thin", RecorderConfig().frame_width_px)
+    full = recorder_config(_parse(["--record-frames", "all"]))
+    assert (full.frames, full.frame_width_px) == ("all", None)
+    wide = recorder_config(_parse(["--frame-width", "800"]))
+    assert (wide.frames, wide.frame_width_px) == ("thin", 800)
+    with pytest.raises(SystemExit):
+        _parse(["--record-frames", "some"])
+    with pytest.raises(SystemExit):
+        _parse(["--frame-width", "4"])
+    with pytest.raises(ValueError, match="frame_every"):
+        RecorderConfig(frame_every=0)
+
+
 def test_frames_are_jpeg_of_the_logged_size_with_marker_outlines(recorded):
     path, run, data = recorded
-    assert len(data.series["camera/image"]) == run.frames
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         chunks = [c for c in RrdReader(path).stream() if c.entity_path == "/camera/image"]
