@@ -50,3 +50,12 @@ class WrongRobot(KheperaError, protocol.UnsupportedDialect):
 
 class LineNotQuiet(KheperaError):
     """The peer keeps sending unasked: not a Khepera, or a wrong baud rate."""
+
+
+class OutOfStep(KheperaError):
+    """After a failure the line could not be proven in step again: replies come too late, too
+    often, or not at all; nothing the line says is trusted until a resync succeeds."""
+
+
+class DifferentRobot(WrongRobot):
+    """After a reconnect, the device under the port's name is not the robot connected before."""

@@ -2,14 +2,20 @@
 
 :class:`Khepera` opens any pyserial port name or URL (``/dev/ttyUSB0``, an emulator pty,
 ``socket://``, ``emulator://NAME``), speaks the grammar of :mod:`drivers.protocol`, and matches
-every reply to its own command. The protocol has no sequence numbers, so the driver keeps the line
-in step itself:
+every reply to its own command. The protocol has no sequence numbers, so the driver proves each
+reply answers the command just sent (:mod:`drivers.exchange`):
 
 - bytes already waiting before a command is sent are discarded (they cannot be its answer);
-- a reply is accepted only if it parses for the command's own letter and nothing else follows it;
+- every command goes out with a read-only check command; a reply is accepted only if it parses
+  for the command's own letter, the next line answers the check, and nothing follows;
 - after any failure (timeout, wrong letter, ``z,...``/``Command not found``, garbage, port error)
-  the line is drained until quiet and then re-synchronised with a probe of a *different* letter,
-  whose answer proves every earlier reply has been read; only then is the command re-sent.
+  nothing is accepted until a resync proves the line in step: a drain until quiet for a whole
+  reply time, then a probe of two commands whose replies must come last, in order. A resync that
+  fails raises :class:`~drivers.errors.OutOfStep`; late and duplicated replies become retries or
+  errors, never values.
+- after the port is reopened (USB unplugged and back) the robot must identify itself again (the
+  same ``B`` versions, ``N`` in its dialect) before anything it says is used; another device
+  under the same name raises :class:`~drivers.errors.DifferentRobot`.
 
 Retries: reads (``spec.idempotent``) and setters whose repetition is harmless because they set an
 absolute value (``A C D F G J P`` and ``L`` with action 0/1) are re-sent up to ``retries`` times.
@@ -23,7 +29,6 @@ exception), at interpreter exit and on SIGINT/SIGTERM (:class:`drivers.safety.St
 from __future__ import annotations
 
 import logging
-import re
 import threading
 import time
 from collections.abc import Callable
@@ -36,7 +41,7 @@ from drivers import protocol
 from drivers import units as unit_conv
 from drivers.errors import (
     BadReply,
-    CommandRefused,
+    DifferentRobot,
     KheperaError,
     LineNotQuiet,
     PortError,
@@ -44,7 +49,8 @@ from drivers.errors import (
     ReplyTimeout,
     WrongRobot,
 )
-from drivers.line import LineReader, OverlongLine
+from drivers.exchange import PROBE_LETTERS, AttemptFailed, Exchange, Timing, reply_chars
+from drivers.line import LineReader
 from drivers.port import close_port, open_port
 from drivers.protocol import BAUD_RATES, COMMAND_TERMINATORS
 from drivers.safety import StopGuard
@@ -59,7 +65,6 @@ RETRY_SAFE_SETTERS = frozenset("ACDFGJP")
 """Setters of an absolute value: sending one twice leaves the robot as sending it once."""
 LOCK_WAIT_S = 1.0
 """How long an exit or signal stop waits for a transaction in another thread to finish."""
-_REPLY_SHAPE = re.compile(r"^[a-z](,|$)")
 
 
 def is_retry_safe(letter: str, args: tuple[int, ...]) -> bool:
@@ -67,28 +72,6 @@ def is_retry_safe(letter: str, args: tuple[int, ...]) -> bool:
     if protocol.spec_for(letter).idempotent or letter in RETRY_SAFE_SETTERS:
         return True
     return letter == "L" and len(args) == 2 and args[1] != 2
-
-
-def _reply_chars(spec: protocol.CommandSpec) -> int:
-    """Longest reply line of a command, terminator included."""
-    if spec.letter == "B":
-        return 32
-    if spec.letter == "T":
-        return protocol.MAX_LINE + 4
-    widths = (max(len(str(lo)), len(str(hi))) for lo, hi in spec.reply)
-    return 1 + sum(1 + w for w in widths) + len(protocol.REPLY_TERMINATOR)
-
-
-_REPLY_CHARS = {letter: _reply_chars(spec) for letter, spec in protocol.COMMANDS.items()}
-
-
-class _Failed(Exception):
-    """One failed attempt (internal): ``kind`` picks the public error raised at the end."""
-
-    def __init__(self, kind: type[KheperaError], message: str, raw: bytes = b"") -> None:
-        super().__init__(message)
-        self.kind = kind
-        self.raw = raw
 
 
 # --- the driver -----------------------------------------------------------------------------
@@ -153,7 +136,8 @@ class Khepera:
         self._clock = clock
         self._t0 = time.monotonic()
         self._lock = threading.RLock()
-        self._line: LineReader | None = None
+        self._timing = Timing(protocol.char_time_s(baudrate), firmware_latency_s, timeout_margin_s)
+        self._ex: Exchange | None = None
         self._counts = {f.name: 0 for f in fields(DriverStats)}
         self._listeners: list[Callable[[TrafficEvent], None]] = []
         self._closed = False
@@ -338,9 +322,8 @@ class Khepera:
     # --- transactions ---
 
     def reply_timeout_s(self, letter: str, command_len: int) -> float:
-        """How long to wait for the reply to a command line of ``command_len`` bytes."""
-        chars = command_len + _REPLY_CHARS[letter]
-        return chars * self.char_time_s + self.firmware_latency_s + self.timeout_margin_s
+        """How long one reply to a command line of ``command_len`` bytes may take."""
+        return self._timing.timeout_s(command_len + reply_chars(letter))
 
     def transact(
         self, letter: str, *args: int, payload: str = ""
@@ -348,33 +331,41 @@ class Khepera:
         """Send one command and return its reply's values; retries as the module docstring says."""
         line = protocol.encode_command(letter, *args, payload=payload, terminator=self.terminator)
         repeatable = is_retry_safe(letter, args)
+        attempts = 1 + self.retries if repeatable else 1
         with self._lock:
-            return self._transact(line, letter, 1 + self.retries if repeatable else 1, repeatable)
+            urgent = line == self._stop_line()
+            return self._transact(line, letter, attempts, repeatable, urgent)
 
     def _ints(self, letter: str, *args: int) -> tuple[int, ...]:
         return tuple(int(v) for v in self.transact(letter, *args))
 
-    def _transact(self, line: bytes, letter: str, attempts: int, repeatable: bool = True) -> tuple:
+    def _transact(
+        self, line: bytes, letter: str, attempts: int, repeatable: bool = True, urgent: bool = False
+    ) -> tuple:
+        """Up to ``attempts`` checked attempts, each on a line proven in step first (an
+        ``urgent`` command, the stop, goes out at once, its check first so that it is the last
+        thing the robot hears, and is proven by the check alone)."""
         if not self.is_open:
             self.open()
         self._count("transactions")
         command = line.rstrip(b"\r\n").decode("ascii")
-        failure: _Failed | None = None
+        failure: AttemptFailed | None = None
         for attempt in range(1, attempts + 1):
             if failure is not None:
                 self._count("retries")
-                self._resync(letter)
             try:
-                values, reply = self._attempt(line, letter)
-            except _Failed as f:
+                if not (urgent or self._exchange().in_step):
+                    self._resync(command, attempt, repeatable)
+                values, reply = self._exchange().attempt(line, letter, check_first=urgent)
+            except AttemptFailed as f:
                 failure = f
             except (serial.SerialException, OSError) as e:
-                failure = _Failed(PortError, f"serial port error: {e}")
+                failure = AttemptFailed(PortError, f"serial port error: {e}")
                 self._emit(command, None, failure, attempt)
                 self._count("errors")
                 try:
                     self._recover_port(e)
-                except PortGone:
+                except KheperaError:
                     self._count("failures")
                     raise
                 continue
@@ -389,51 +380,31 @@ class Khepera:
                 break  # a Khepera III does not become a Khepera II by asking again
         assert failure is not None
         self._count("failures")
-        self._drain_quietly()
         raise self._final_error(failure, command, attempt, repeatable)
 
     def _final_error(
-        self, failure: _Failed, command: str, attempts: int, repeatable: bool
+        self, failure: AttemptFailed, command: str, attempts: int, repeatable: bool
     ) -> KheperaError:
-        tries = f"after {attempts} attempt{'s' if attempts > 1 else ''}"
+        tries = f"after {attempts} attempt{'s' if attempts != 1 else ''}"
         if not repeatable:
             tries += " (not repeated: it may or may not have been executed)"
         return failure.kind(f"{command}: {failure} {tries}", failure.raw, command)
 
-    def _attempt(self, line: bytes, letter: str) -> tuple[tuple, str]:
-        self._discard_waiting()
-        self._write(line)
-        deadline = time.monotonic() + self.reply_timeout_s(letter, len(line))
-        in_banner = False
-        while True:
-            raw = self._read_line(deadline)
-            if raw is None:
-                raise _Failed(ReplyTimeout, "no reply in time", self._reader().pending)
-            text = raw.decode("ascii", "replace")
-            if _has_banner(text):
-                self._saw_banner(text)
-                in_banner = True
-                continue
-            if in_banner and not (_REPLY_SHAPE.match(text) or protocol.is_error_text(text)):
-                self._count("discarded_lines")
-                continue  # the rest of the banner
-            return self._decode(raw, text, letter), text
-
-    def _decode(self, raw: bytes, text: str, letter: str) -> tuple:
+    def _resync(self, command: str, attempt: int, repeatable: bool) -> None:
+        """Drain and probe until the line is proven in step; if it cannot be, the command fails
+        here (OutOfStep, or ReplyTimeout when nothing answers) and is not sent again."""
         try:
-            values = protocol.decode_reply(raw, letter)
-        except protocol.UnsupportedDialect as e:
-            raise _Failed(WrongRobot, e.message, raw) from None
-        except protocol.UnexpectedReply:
-            raise _Failed(BadReply, f"reply of another command: {text!r}", raw) from None
-        except protocol.ErrorReply:
-            raise _Failed(CommandRefused, f"robot refused: {text!r}", raw) from None
-        except protocol.ProtocolError as e:
-            raise _Failed(BadReply, f"garbage reply: {e.message}", raw) from None
-        if self._reader().pending.strip(b"\r\n"):
-            extra = self._reader().pending
-            raise _Failed(BadReply, "unexpected data after the reply (line out of step)", extra)
-        return values
+            replies = self._exchange().resync()
+        except AttemptFailed as f:
+            self._emit("resync", None, f, 0)
+            self._count("failures")
+            raise f.kind(
+                f"{command}: {f} after {attempt - 1} attempt{'s' if attempt > 2 else ''}"
+                + ("" if repeatable else " (it may or may not have been executed)"),
+                f.raw,
+                command,
+            ) from None
+        self._emit(",".join(PROBE_LETTERS), " ".join(replies), None, 0)
 
     def _check_not_k3(self) -> None:
         """A Khepera III answers ``N`` with 11 values and a time stamp; refuse it."""
@@ -448,81 +419,23 @@ class Khepera:
 
     # --- line discipline ---
 
-    def _reader(self) -> LineReader:
-        assert self._line is not None
-        return self._line
-
-    def _read_line(self, deadline: float) -> bytes | None:
-        try:
-            return self._reader().read_line(deadline)
-        except OverlongLine as e:
-            raise _Failed(BadReply, str(e), e.raw) from None
-
-    def _write(self, line: bytes) -> None:
-        self._reader().write(line)
-
-    def _discard_waiting(self) -> None:
-        """Throw away everything received before the command is sent: it cannot be its answer."""
-        for line in self._reader().take_waiting():
-            self._discard(line)
+    def _exchange(self) -> Exchange:
+        assert self._ex is not None
+        return self._ex
 
     def _discard(self, line: bytes) -> None:
-        text = line.decode("ascii", "replace")
-        if _has_banner(text):
-            self._saw_banner(text)
-        else:
-            self._count("discarded_lines")
-            log.debug("discarded stale line %r", line)
+        self._count("discarded_lines")
+        log.debug("discarded stale line %r", line)
 
     def _drain(self) -> None:
         """Read and discard until the line has been silent for ``quiet_s``."""
-        if not self._reader().drain(self.quiet_s, self.max_drain_s, self._discard):
+        try:
+            self._exchange().drain()
+        except AttemptFailed:
             raise LineNotQuiet(
                 f"{self.port_name} kept sending for {self.max_drain_s:.1f} s unasked: not a "
                 f"Khepera, or the baud rate ({self.baudrate}) does not match the robot's"
-            )
-
-    def _drain_quietly(self) -> None:
-        try:
-            self._drain()
-        except (KheperaError, serial.SerialException, OSError) as e:
-            log.warning("could not drain %s: %s", self.port_name, e)
-
-    def _resync(self, letter: str) -> None:
-        """Drain, then prove the line is in step: a probe of another letter must be answered."""
-        probe = "B" if letter != "B" else "E"
-        line = protocol.encode_command(probe, terminator=self.terminator)
-        for _ in range(2):
-            try:
-                self._drain()
-                _, reply = self._attempt_sync(line, probe)
-            except _Failed as f:
-                self._emit(probe, None, f, 0)
-                continue
-            except (KheperaError, serial.SerialException, OSError) as e:
-                log.warning("resync on %s failed: %s", self.port_name, e)
-                return
-            self._emit(probe, reply, None, 0)
-            return
-
-    def _attempt_sync(self, line: bytes, letter: str) -> tuple[tuple, str]:
-        """Like an attempt, but lines of other letters before the probe's answer are skipped."""
-        self._discard_waiting()
-        self._write(line)
-        deadline = time.monotonic() + self.reply_timeout_s(letter, len(line)) + self.quiet_s
-        while True:
-            raw = self._read_line(deadline)
-            if raw is None:
-                raise _Failed(ReplyTimeout, "no reply to the resync probe", self._reader().pending)
-            text = raw.decode("ascii", "replace")
-            try:
-                values = protocol.decode_reply(raw, letter)
-            except protocol.ProtocolError:
-                self._discard(raw)
-                continue
-            for rest in self._reader().take_waiting():
-                self._discard(rest)
-            return values, text
+            ) from None
 
     def _saw_banner(self, text: str) -> None:
         self._count("banners")
@@ -537,15 +450,24 @@ class Khepera:
     def _open_port(self) -> None:
         port = open_port(self.port_name, self._given_port, self.baudrate, self.exclusive)
         self._port = port
-        self._line = LineReader(port, self._traffic)
+        self._ex = Exchange(
+            LineReader(port, self._traffic),
+            self._timing,
+            terminator=self.terminator,
+            quiet_s=self.quiet_s,
+            max_drain_s=self.max_drain_s,
+            discard=self._discard,
+            banner=self._saw_banner,
+        )
 
     def _close_port(self) -> None:
         if self._port is not None:
             close_port(self._port, self.port_name)
-        self._line = None
+        self._ex = None
 
     def _recover_port(self, cause: BaseException) -> None:
-        """Close and reopen the same port with bounded backoff; PortGone when it stays away."""
+        """Close and reopen the same port with bounded backoff, and make sure the same robot
+        answers there; PortGone when it stays away, DifferentRobot when another device does."""
         log.warning("serial port %s failed: %s", self.port_name, cause)
         self._close_port()
         if not self.reconnect:
@@ -559,7 +481,12 @@ class Khepera:
             try:
                 self._open_port()
                 self._drain()
-            except (KheperaError, serial.SerialException, OSError) as e:
+                self._identify_again()
+            except DifferentRobot:
+                self._close_port()
+                self._port = None
+                raise
+            except (KheperaError, AttemptFailed, serial.SerialException, OSError) as e:
                 log.info("reopening %s: %s", self.port_name, e)
                 self._close_port()
                 delay = min(2 * delay, 5.0)
@@ -572,6 +499,30 @@ class Khepera:
             f"serial port {self.port_name} is gone ({cause}) and did not come back after "
             f"{self.reconnect_attempts} attempts over {waited:.1f} s: is the cable plugged in?"
         )
+
+    def _identify_again(self) -> None:
+        """The reopened port must answer as the robot did: the same ``B`` versions, and ``N``
+        in the Khepera I/II dialect. Until then nothing it says is returned."""
+        ex = self._exchange()
+        b_line = protocol.encode_command("B", terminator=self.terminator)
+        bios, proto = ex.attempt(b_line, "B")[0]
+        seen = Versions(str(bios), str(proto))
+        if self.versions_info is not None and seen != self.versions_info:
+            raise DifferentRobot(
+                f"after a reconnect, {self.port_name} answers as another device: versions "
+                f"{seen.bios}/{seen.protocol}, not {self.versions_info.bios}/"
+                f"{self.versions_info.protocol} of the robot connected before"
+            )
+        try:
+            ex.attempt(protocol.encode_command("N", terminator=self.terminator), "N")
+        except AttemptFailed as f:
+            if f.kind in (WrongRobot, BadReply):
+                raise DifferentRobot(
+                    f"after a reconnect, {self.port_name} answers B but not N like the "
+                    f"Khepera I/II connected before: {f}",
+                    f.raw,
+                ) from None
+            raise
 
     # --- safety ---
 
@@ -587,7 +538,7 @@ class Khepera:
                 if self.stop_on_exit and self.is_open and answered:
                     self.stop()
                 elif self.stop_on_exit and self.is_open:
-                    self._transact(self._stop_line(), "D", 1)
+                    self._transact(self._stop_line(), "D", 1, urgent=True)
             except KheperaError as e:
                 stop_error = e
                 level = logging.ERROR if answered else logging.INFO
@@ -617,7 +568,7 @@ class Khepera:
         reconnect, self.reconnect = self.reconnect, False
         try:
             if self.is_open:
-                self._transact(self._stop_line(), "D", 2)
+                self._transact(self._stop_line(), "D", 2, urgent=True)
         finally:
             self.reconnect = reconnect
             self._lock.release()
@@ -640,7 +591,9 @@ class Khepera:
     def _now(self) -> float:
         return self._clock.now() if self._clock is not None else time.monotonic() - self._t0
 
-    def _emit(self, command: str, reply: str | None, failure: _Failed | None, attempt: int) -> None:
+    def _emit(
+        self, command: str, reply: str | None, failure: AttemptFailed | None, attempt: int
+    ) -> None:
         if not self._listeners:
             return
         error = None if failure is None else f"{failure.kind.__name__}: {failure}"
@@ -654,9 +607,3 @@ class Khepera:
     def _traffic(self, direction: str, data: bytes) -> None:
         if traffic_log.isEnabledFor(logging.DEBUG):
             traffic_log.debug("%s %s %.6f %r", self.port_name, direction, self._now(), data)
-
-
-def _has_banner(text: str) -> bool:
-    """A reset banner, also behind the noise a power glitch leaves on the line."""
-    start = text.find(protocol.BANNER_FIRST)
-    return start >= 0 and protocol.is_banner(text[start:])

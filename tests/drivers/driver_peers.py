@@ -79,6 +79,25 @@ class CannedRobot:
         return protocol.encode_reply(letter, *values)
 
 
+CHECKS = ("E", "I,0", "B")
+"""The check commands the driver sends with every command (see drivers.exchange)."""
+
+
+def commands_of(lines: list[str]) -> list[str]:
+    """The commands a driver sent, without their check commands.
+
+    Every command goes out paired with a check: after it, or before it for the stop ``D,0,0``.
+    """
+    assert len(lines) % 2 == 0, lines
+    pairs = list(zip(lines[::2], lines[1::2], strict=True))
+    out = []
+    for first, second in pairs:
+        command, check = (second, first) if second == "D,0,0" else (first, second)
+        assert check in CHECKS, (first, second)
+        out.append(command)
+    return out
+
+
 class PtyPeer:
     """The robot side of a pty, served by a thread; ``path`` is what the driver opens."""
 

@@ -9,12 +9,13 @@ import time
 
 import pytest
 import serial
-from driver_peers import CannedRobot, PtyPeer, ScriptedPort
+from driver_peers import CannedRobot, PtyPeer, ScriptedPort, commands_of
 
 from drivers import protocol
 from drivers.errors import (
     BadReply,
     CommandRefused,
+    OutOfStep,
     PortError,
     PortGone,
     ReplyTimeout,
@@ -92,7 +93,8 @@ def test_every_command_over_a_pty_returns_typed_values(peer):
         "J,20,64,30,65", "P,-255,255", "K", "L,1,1", "A,3800,800,100", "F,3000,20,4000", "R,62",
         "W,7,63", "T,2,X,1", "D,10,127", "D,0,0", "D,0,0",
     ]  # fmt: skip
-    assert peer.commands == expected
+    assert commands_of(peer.commands) == expected
+    assert peer.commands[-1] == "D,0,0"  # the stop's check goes before it
 
 
 def test_bad_arguments_raise_before_anything_is_sent():
@@ -154,8 +156,8 @@ def test_a_missing_port_says_so():
 
 def test_url_ports_and_given_port_objects_work():
     port = serial.serial_for_url("loop://", do_not_open=True)
-    k = fast(port, retries=0, stop_on_exit=False)
-    with pytest.raises(BadReply):  # loop:// echoes our own command back: never data
+    k = fast(port, retries=1, stop_on_exit=False)
+    with pytest.raises(OutOfStep):  # loop:// echoes our own commands back: never in step
         k.read_speed()
     assert k._port is port and port.stopbits == 2
     k.close()
@@ -181,7 +183,7 @@ def test_connect_drains_banner_and_stale_bytes():
     with fast(port) as k:
         assert k.versions_info == Versions("5.02", "5.01")
         assert k.stats.banners == 1 and k.stats.errors == 0
-    assert [line[:1] for line in port.lines] == [b"B", b"N", b"D"]
+    assert commands_of([line.decode() for line in port.lines]) == ["B", "N", "D,0,0"]
 
 
 def test_connect_refuses_a_khepera_iii_by_its_sensor_reply():
@@ -199,7 +201,7 @@ def test_connect_refuses_a_khepera_iii_error_dialect():
         fast(port, stop_on_exit=False),
     ):
         pass
-    assert len(port.lines) == 1  # refused at the first answer, not retried
+    assert len(port.lines) == 2  # refused at the first answer (B and its check), not retried
 
 
 def test_connect_without_a_robot_explains_the_baud_rate(peer):
@@ -210,9 +212,10 @@ def test_connect_without_a_robot_explains_the_baud_rate(peer):
 
 def test_a_failed_connect_sends_one_stop_and_logs_no_error(peer, caplog):
     peer.respond = lambda line: b""
-    with pytest.raises(ReplyTimeout, match="after 3 attempts"), fast(peer.path, retries=2):
+    with pytest.raises(ReplyTimeout, match="after 1 attempt"), fast(peer.path, retries=2):
         pass
     assert peer.commands.count("D,0,0") == 1 and peer.commands[-1] == "D,0,0"
+    assert commands_of(peer.commands)[0] == "B"  # then two probes (B,E and E,B) and the stop
     assert not [r for r in caplog.records if r.levelno >= logging.ERROR]
 
 
@@ -220,20 +223,39 @@ def test_a_failed_connect_sends_one_stop_and_logs_no_error(peer, caplog):
 
 
 def test_a_late_reply_is_never_taken_for_the_next_answer():
-    # E's reply comes at 0.4 s: after its 0.2 s timeout and the 0.1 s quiet drain, while the
-    # resync probe waits; times are ten times the fast settings' so a loaded machine's
-    # scheduling delays cannot move a reply to the other side of a deadline
-    script = Script(E=[[(0.4, b"e,1,1\r\n")], b"e,2,2\r\n"])
+    # H's reply comes at 0.4 s: after its 0.2 s timeout, during the resync's drain; times are
+    # ten times the fast settings' so a loaded machine cannot move a reply across a deadline
+    script = Script(H=[[(0.4, b"h,1,1\r\n")], b"h,2,2\r\n"])
     k = fast(ScriptedPort(script), stop_on_exit=False, timeout_margin_s=0.2, quiet_s=0.1)
-    assert k.read_speed() == WheelSpeeds(2, 2)
+    assert k.read_position() == (2, 2)
     assert (k.stats.timeouts, k.stats.retries) == (1, 1)
 
 
 def test_a_very_late_reply_is_caught_by_the_resync_probe():
-    # E's first reply arrives long after the drain went quiet, just before the probe's answer
-    script = Script(E=[b"", b"e,2,2\r\n"], B=[[(0.0, b"e,1,1\r\nb,5.02,5.01\r\n")]])
+    # H's first reply arrives long after the drain went quiet, just before the probe's answers
+    probe = b"b,5.02,5.01\r\ne,0,0\r\n"
+    script = Script(H=[b"", b"h,2,2\r\n"], B=[[(0.0, b"h,1,1\r\n" + probe)]], E=[b""])
     k = fast(ScriptedPort(script), stop_on_exit=False)
-    assert k.read_speed() == WheelSpeeds(2, 2)
+    assert k.read_position() == (2, 2)
+    assert k.stats.discarded_lines >= 1
+
+
+def test_a_duplicated_reply_is_never_taken_for_the_next_answer():
+    # the first H's reply (and its check's) come again 20 ms later, when the next H is waiting
+    first = [(0.0, b"h,1,1\r\n"), (0.0, b"i,7\r\n"), (0.02, b"h,1,1\r\n")]
+    script = Script(H=[first, b"h,2,2\r\n", b"h,2,2\r\n"])
+    k = fast(ScriptedPort(script), stop_on_exit=False, timeout_margin_s=0.1)
+    assert k.read_position() == (1, 1)
+    assert k.read_position() == (2, 2)
+    assert k.stats.retries == 1
+
+
+def test_set_counters_then_read_never_gives_the_old_value():
+    # G's acknowledgement is late; the H that follows must not take the reply meant for before
+    port = ScriptedPort(Script(G=[[(0.08, b"g\r\n")]], base=CannedRobot(counters=(1003, 1003))))
+    k = fast(port, stop_on_exit=False, timeout_margin_s=0.03)
+    k.set_counters(1004, 1004)
+    assert k.read_position() == (1004, 1004)
 
 
 def test_a_reply_of_another_command_is_discarded():
@@ -254,9 +276,9 @@ def test_a_stale_reply_waiting_before_the_command_is_discarded():
 
 
 def test_two_replies_run_together_are_not_trusted():
-    script = Script(E=[b"e,1,1\r\ne,3,3\r\n", b"e,2,2\r\n"])
+    script = Script(H=[b"h,1,1\r\nh,3,3\r\n", b"h,2,2\r\n"])
     k = fast(ScriptedPort(script), stop_on_exit=False)
-    assert k.read_speed() == WheelSpeeds(2, 2)
+    assert k.read_position() == (2, 2)
 
 
 @pytest.mark.parametrize(
@@ -278,8 +300,8 @@ def test_error_lines_are_retried_then_raised_as_refusals(bad):
     [b"\x00\xfe\x13\r\n", b"e,1\r\n", b"e,1,2,3\r\n", b"e,x,2\r\n", b"e,99999,2\r\n", b"x" * 300],
 )
 def test_garbage_is_retried(garbage):
-    k = fast(ScriptedPort(Script(E=[garbage])), stop_on_exit=False)
-    assert k.read_speed() == WheelSpeeds(0, 0)
+    k = fast(ScriptedPort(Script(H=[garbage])), stop_on_exit=False)
+    assert k.read_position() == (0, 0)
     assert k.stats.retries == 1
 
 
@@ -309,11 +331,12 @@ def test_silence_raises_reply_timeout_after_bounded_retries():
     port = ScriptedPort(lambda line: b"")
     k = fast(port, retries=2, stop_on_exit=False)
     t0 = time.monotonic()
-    with pytest.raises(ReplyTimeout, match="after 3 attempts"):
+    with pytest.raises(ReplyTimeout, match="no reply to the resync probe"):
         k.read_speed()
     elapsed = time.monotonic() - t0
-    assert 3 * 0.03 <= elapsed < 2.0
-    assert (k.stats.timeouts, k.stats.retries, k.stats.failures) == (3, 2, 1)
+    assert elapsed >= 3 * 0.03  # the attempt and two probes each waited a whole timeout
+    assert (k.stats.timeouts, k.stats.retries, k.stats.failures) == (1, 1, 1)
+    assert commands_of([line.decode() for line in port.lines])[0] == "E"
 
 
 def test_setters_of_absolute_values_are_resent():
@@ -351,16 +374,16 @@ def test_retry_safety_rules():
 
 def test_listeners_get_one_event_per_attempt():
     events: list[TrafficEvent] = []
-    k = fast(ScriptedPort(Script(E=[b"qqq\r\n"])), stop_on_exit=False)
+    k = fast(ScriptedPort(Script(H=[b"qqq\r\n"])), stop_on_exit=False)
     k.add_listener(events.append)
-    k.read_speed()
+    k.read_position()
     mine = [e for e in events if e.attempt > 0]
-    assert [(e.command, e.attempt) for e in mine] == [("E", 1), ("E", 2)]
+    assert [(e.command, e.attempt) for e in mine] == [("H", 1), ("H", 2)]
     assert mine[0].error.startswith("BadReply") and mine[0].reply is None
-    assert mine[1].reply == "e,0,0" and mine[1].error is None
-    assert any(e.attempt == 0 and e.command == "B" for e in events)  # the resync probe
+    assert mine[1].reply == "h,0,0" and mine[1].error is None
+    assert any(e.attempt == 0 and e.command == "B,E" for e in events)  # the resync probe
     assert k.stats == DriverStats(
-        transactions=1, retries=1, errors=1, discarded_lines=0, timeouts=0, reconnects=0
+        transactions=1, retries=1, errors=1, discarded_lines=1, timeouts=0, reconnects=0
     )
 
 
@@ -375,7 +398,7 @@ def test_raw_traffic_log_has_every_byte(caplog):
     with caplog.at_level(logging.DEBUG, logger="khepera_hil.traffic"):
         k.read_speed()
     lines = [r.getMessage() for r in caplog.records if r.name == "khepera_hil.traffic"]
-    assert any(" TX " in m and "b'E\\n'" in m for m in lines)
+    assert any(" TX " in m and "b'E\\n" in m for m in lines)
     assert any(" RX " in m and "e,0,0" in m for m in lines)
 
 
@@ -414,7 +437,7 @@ def test_threads_each_get_their_own_answers(peer):
             t.join()
         assert k.stats.errors == 0
     assert results == {"E": {WheelSpeeds(0, 0)}, "H": {(11, 22)}, "N": {robot.proximity}}
-    assert all(c in ("B", "N", "E", "H", "D,0,0") for c in peer.commands)
+    assert all(c in ("B", "N", "E", "H", "D,0,0") for c in commands_of(peer.commands))
 
 
 # --- port vanishing -------------------------------------------------------------------------
@@ -477,7 +500,8 @@ def test_an_exception_leaving_the_with_block_stops_the_motors(peer):
     with pytest.raises(RuntimeError, match="controller bug"), over_pty(peer.path) as k:
         k.set_speed(30, 30)
         raise RuntimeError("controller bug")
-    assert peer.commands[-2:] == ["D,30,30", "D,0,0"]
+    assert commands_of(peer.commands)[-2:] == ["D,30,30", "D,0,0"]
+    assert peer.commands[-1] == "D,0,0"
 
 
 def test_stop_failure_on_close_does_not_hide_the_original_exception(peer):
@@ -490,7 +514,7 @@ def test_stop_failure_on_close_does_not_hide_the_original_exception(peer):
 def test_close_without_stop_on_exit_sends_nothing(peer):
     with over_pty(peer.path, stop_on_exit=False) as k:
         k.set_speed(9, 9)
-    assert peer.commands[-1] == "D,9,9"
+    assert commands_of(peer.commands)[-1] == "D,9,9"
 
 
 def test_unit_methods_use_the_drivers_pulse_size():
@@ -515,18 +539,19 @@ def test_a_signal_stop_on_a_vanished_port_fails_fast(tmp_path):
 
 def test_a_stop_is_sent_even_while_another_thread_holds_the_line(peer, monkeypatch):
     monkeypatch.setattr("drivers.khepera.LOCK_WAIT_S", 0.05)
-    peer.respond = Script(E=[[(0.5, b"e,0,0\r\n")]])
+    peer.respond = Script(H=[[(0.5, b"h,0,0\r\n")]])
     with fast(peer.path, timeout_margin_s=1.0) as k:
-        busy = threading.Thread(target=k.read_speed)  # holds the lock for about 0.5 s
+        busy = threading.Thread(target=k.read_position)  # holds the lock for about 0.5 s
         busy.start()
         deadline = time.monotonic() + 5.0
-        while "E" not in peer.commands and time.monotonic() < deadline:
+        while "H" not in peer.commands and time.monotonic() < deadline:
             time.sleep(0.005)  # until the busy thread is inside its transaction
         k._emergency_stop()
         sent_while_busy = busy.is_alive()
         busy.join()
     assert sent_while_busy
-    assert peer.commands[peer.commands.index("E") + 1] == "D,0,0"
+    after_h = peer.commands[peer.commands.index("H") + 1 :]
+    assert after_h[0] in ("E", "I,0") and after_h[1] == "D,0,0"  # H's check, then the stop
 
 
 @pytest.mark.parametrize("ending", [b"\r\n", b"\n", b"\r", b"\n\r"])
@@ -544,10 +569,10 @@ def test_an_emulator_url_from_another_process_says_where_to_look():
 
 
 def test_an_error_names_the_raw_bytes_once():
-    k = fast(ScriptedPort(Script(E=[b"e,x,2\r\n"] * 5)), retries=1, stop_on_exit=False)
+    k = fast(ScriptedPort(Script(H=[b"h,x,2\r\n"] * 5)), retries=1, stop_on_exit=False)
     with pytest.raises(BadReply) as info:
-        k.read_speed()
-    assert str(info.value).count("(raw:") == 1 and "e,x,2" in str(info.value)
+        k.read_position()
+    assert str(info.value).count("(raw:") == 1 and "h,x,2" in str(info.value)
     half_k3 = Script(N=[b"n,1,2\r\n"] * 5)
     with pytest.raises(WrongRobot) as info, fast(ScriptedPort(half_k3), retries=0):
         pass

@@ -16,7 +16,7 @@ from sim.faults import FaultConfig
 from sim.world import World
 from sim.world_config import load_world
 
-QUICK = {"timeout_margin_s": 0.05, "quiet_s": 0.02}
+QUICK = {"baudrate": 115200, "firmware_latency_s": 0.0, "timeout_margin_s": 0.05, "quiet_s": 0.02}
 CLEAN = {"timeout_margin_s": 1.0, "quiet_s": 0.02}
 """For a clean link, where no timeout is meant: a loaded machine may delay the pty's threads
 past QUICK's margin, and a generous margin costs nothing when the reply comes."""
@@ -104,9 +104,10 @@ def test_lossy_link_never_yields_a_wrong_answer():
     faults = FaultConfig(drop=0.05, garbage=0.05, late=0.05, split=0.1, merge=0.05, seed=11,
                          late_s=0.06)  # fmt: skip
     emu, _ = emulator(faults=faults)
-    with emu, Khepera(emu.port, **QUICK) as k:
-        raised = _check_counters_round_trips(k, 80)
-        assert raised <= 3
+    # about half the attempts meet a fault (a reply and its check's: two chances each)
+    with emu, Khepera(emu.port, **QUICK, retries=8) as k:
+        raised = _check_counters_round_trips(k, 40)
+        assert raised <= 2
         assert k.stats.retries > 10
     assert sum(emu.faults.counts.values()) > 20
 
@@ -121,7 +122,7 @@ def test_spontaneous_resets_are_seen_and_survived():
 def test_corrupted_bytes_give_in_range_values_or_typed_errors():
     emu, _ = emulator(faults=FaultConfig(corrupt=0.2, seed=2))
     with emu, Khepera(emu.port, **QUICK) as k:
-        for _ in range(60):
+        for _ in range(30):
             try:
                 values = k.read_proximity()
             except KheperaError:

@@ -254,7 +254,7 @@ def emulated(tmp_path_factory):
             run.proximity.append(rig.read_proximity())
             run.observations.append(obs)
             rig.clock.sleep(0.5)
-        run.retries = rig.driver.stats.retries
+    run.retries = rig.driver.stats.retries  # after the close: its stop is recorded too
     return path, run, read_recording(path)
 
 
