@@ -82,11 +82,15 @@ class HttpCamera(FrameSource):
     def read(self) -> Frame:
         if self._stop.is_set():
             raise CameraError(f"camera {self.url!r} is closed")
-        part = self._snapshot() if self.kind == "snapshot" else self._next_part()
+        part = self._fetch()
         image = cv2.imdecode(np.frombuffer(part.jpeg, np.uint8), cv2.IMREAD_COLOR)
         if image is None:
             raise FrameDropped(f"camera {self.url!r} sent a frame that is not a JPEG")
         return Frame(image=image, t_s=part.exposed_s, index=part.index)
+
+    def _fetch(self) -> _Part:
+        """The next frame's bytes: waiting for the camera, nothing decoded yet."""
+        return self._snapshot() if self.kind == "snapshot" else self._next_part()
 
     def close(self) -> None:
         self._stop.set()
