@@ -75,6 +75,8 @@ class CollectStats:
     discarded: int = 0
     recoveries: int = 0
     recovery_steps: int = 0
+    nudges: int = 0
+    """Short moves (not examples) off a spot where the camera could not see the robot."""
 
 
 class CollectError(RuntimeError):
@@ -108,6 +110,10 @@ def collect(
             robot.mark_step(done + stats.recorded)
             if before is None:
                 before = eye.at_rest()
+                if not before.ok:
+                    lost = _lost(robot, c, stats, lost, before)
+                    before = None
+                    continue
             if _near_wall(before.robot, c):
                 _recover(robot, c, stats, eye)
                 before = None
@@ -118,12 +124,9 @@ def collect(
                 continue
             left, right = (int(v) for v in rng.integers(c.speeds[0], c.speeds[1] + 1, 2))
             sent, ran_s = _run_for(robot, left, right, c.dt_s)
-            after = eye.at_rest(allow_lost=True)
+            after = eye.at_rest()
             if not after.ok:
-                stats.discarded += 1
-                lost += 1
-                if lost > c.max_lost:
-                    raise CollectError(f"robot not seen in {lost} frames in a row: {after.detail}")
+                lost = _lost(robot, c, stats, lost, after)
                 before = None
                 continue
             lost = 0
@@ -157,6 +160,25 @@ def _example(sent: WheelSpeeds, dt_s: float, before: Observation, after: Observa
     )
 
 
+NUDGE_EVERY = 2
+"""Frames in a row without the robot at rest before it is moved a little: a marker at rest
+where the camera cannot read it stays unreadable however often one looks."""
+
+
+def _lost(robot: Robot, c: CollectConfig, stats: CollectStats, lost: int, obs: Observation) -> int:
+    """Count a frame without the robot; nudge it now and then; give up after ``max_lost``."""
+    stats.discarded += 1
+    lost += 1
+    if lost > c.max_lost:
+        raise CollectError(f"robot not seen in {lost} frames in a row: {obs.detail}")
+    if lost % NUDGE_EVERY == 0:
+        stats.nudges += 1
+        robot.set_speeds(2, 3)
+        robot.clock.sleep(0.3)
+        robot.stop()
+    return lost
+
+
 def _run_for(robot: Robot, left: int, right: int, dt_s: float) -> tuple[WheelSpeeds, float]:
     """Run the wheels at (left, right) for ``dt_s`` and stop; what was sent and the duration
     measured from the speed command to the stop command (each takes its wire time)."""
@@ -181,31 +203,18 @@ class _Eye:
         self.robot, self.c, self.stats = robot, config, stats
         self.age_s = 0.0
 
-    def at_rest(self, *, allow_lost: bool = False) -> Observation:
-        """The robot stopped and seen in a frame exposed after it stood still.
-
-        ``allow_lost`` returns one frame without the robot instead of looking again."""
+    def at_rest(self) -> Observation:
+        """The robot stopped, and the first frame exposed after it stood still (the robot
+        may be missing from it)."""
         clock = self.robot.clock
         rest = self._wait_for_rest() + self.c.settle_s
         clock.sleep(max(0.0, rest + self.age_s - clock.now()))
-        lost = stale = 0
-        while True:
+        for _ in range(self.MAX_STALE):
             obs = self.robot.observe()
             self.age_s = max(0.0, clock.now() - obs.t_s)
-            if obs.t_s < rest:
-                stale += 1
-                if stale > self.MAX_STALE:
-                    raise CollectError(
-                        f"no camera frame exposed after the robot stopped in {stale}"
-                    )
-                continue
-            if obs.ok or allow_lost:
+            if obs.t_s >= rest:
                 return obs
-            self.stats.discarded += 1
-            lost += 1
-            if lost > self.c.max_lost:
-                raise CollectError(f"robot not seen in {lost} frames in a row: {obs.detail}")
-            clock.sleep(0.05)
+        raise CollectError(f"no frame exposed after the robot stopped in {self.MAX_STALE}")
 
     def moving(self) -> Observation:
         """A fix while the robot may be moving (recovery moves, which are not examples)."""

@@ -17,10 +17,10 @@ from typing import TYPE_CHECKING
 
 from khepera_hil.clock import WallClock
 from khepera_hil.connect import _closing_on_error
-from khepera_hil.rig import Rig
+from khepera_hil.rig import EmulatedRig
 
 if TYPE_CHECKING:
-    from khepera_hil.recording import Recorder
+    from khepera_hil.robot import RunLog
     from sim.camera import CameraConfig
     from sim.realism import Realism
     from sim.world_config import WorldConfig
@@ -35,11 +35,11 @@ def hil_rig(
     seed: int = 0,
     camera_config: CameraConfig | None = None,
     layout: MarkerLayout | None = None,
-    recorder: Recorder | None = None,
-) -> Rig:
+    recorder: RunLog | None = None,
+) -> EmulatedRig:
     """A Rig on a served emulator: pty + pacing, MJPEG camera, wall clock at ``time_scale``."""
     from drivers.khepera import Khepera
-    from khepera_hil.recording import Recorder
+    from khepera_hil.robot import NULL_LOG
     from sim.served import serve_lab
     from vision.http_camera import HttpCamera
     from vision.markers import MarkerLayout
@@ -56,19 +56,19 @@ def hil_rig(
         with _closing_on_error(driver.close):
             driver.connect()
             camera = HttpCamera(lab.server.frame_url, clock=clock)
-            recorder = recorder or Recorder.disabled()
-            recorder.log_arena(
+            log = recorder or NULL_LOG
+            log.log_arena(
                 config.arena_w_mm,
                 config.arena_h_mm,
                 lab.world.obstacle_outlines(),
                 lab.world.lamp_positions(),
             )
-            return Rig(
+            return EmulatedRig(
                 driver,
                 camera,
                 Tracker(layout, lab.intrinsics),
                 clock,
-                recorder=recorder,
-                world=lab.world,
+                lab.world,
+                recorder=log,
                 on_close=(lab.close,),
             )

@@ -42,7 +42,39 @@ def register(subparsers: Any) -> None:
         default=1000,
         help="examples to collect before training (1000)",
     )
-    p.add_argument("--model", help="use this trained map instead of collecting (fig4, fig7)")
+    p.add_argument("--model", help="use this trained map instead of collecting (learning by doing)")
+    p.add_argument(
+        "--conditions",
+        metavar="A,B,...",
+        help=(
+            "fig6: only these conditions and baselines, e.g. camera,blind,analytic "
+            "(default: all; see the README's Figure 6 table)"
+        ),
+    )
+    p.add_argument(
+        "--hil",
+        action="store_true",
+        help=(
+            "run every trial on the real-time path: the robot behind a pty paced at 9600 baud, "
+            "the camera behind the MJPEG server, the wall clock (default realism: lab)"
+        ),
+    )
+    p.add_argument(
+        "--realism",
+        choices=("none", "lab"),
+        default=None,
+        help="how imperfect the emulated lab is (default: lab with --hil, else none)",
+    )
+    p.add_argument(
+        "--time-scale",
+        type=positive_float,
+        default=1.0,
+        metavar="K",
+        help=(
+            "with --hil: world, line pacing, camera frame rate and latency all run K times "
+            "faster than real time (default 1)"
+        ),
+    )
     p.add_argument("--seed", type=seed_value, default=0, help="seed of everything (0)")
     p.add_argument(
         "--camera-size",
@@ -79,8 +111,11 @@ def run(args: argparse.Namespace) -> int:
 
     if args.no_record and args.record_dir:
         args.parser.error("give either --record-dir or --no-record, not both")
-    if args.model and args.figure == "fig6":
-        args.parser.error("fig6 collects and trains its own map; --model is for fig4 and fig7")
+    if args.time_scale != 1.0 and not args.hil:
+        args.parser.error("--time-scale is for the real-time path: add --hil")
+    if args.conditions and args.figure != "fig6":
+        args.parser.error("--conditions picks fig6 conditions")
+    chosen = _conditions(args) if args.conditions else (None, None)
     if args.model and not Path(args.model).exists():
         args.parser.error(f"--model {args.model} does not exist")
     out = Path(args.out)
@@ -93,12 +128,22 @@ def run(args: argparse.Namespace) -> int:
         workers=args.workers or ex.default_workers(),
         record_dir=record_dir,
         recording=RecorderConfig(**frame_settings(args)),
+        hil=args.hil,
+        realism=args.realism,
+        time_scale=args.time_scale,
     )
     progress = Progress(f"experiment {args.figure}").note
     started = time.time()
     result: dict[str, Any]
     if args.figure == "fig6":
-        fig6 = ex.run_fig6(out, config, progress=progress)
+        fig6 = ex.run_fig6(
+            out,
+            config,
+            conditions=chosen[0],
+            baselines=chosen[1],
+            model=args.model,
+            progress=progress,
+        )
         print(describe_fig6(fig6, out))
         result = fig6.to_dict()
     elif args.figure == "fig4":
@@ -121,6 +166,21 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(result, indent=2))
     return 0
+
+
+def _conditions(args: argparse.Namespace) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The fig6 conditions and baselines --conditions names; a usage error for unknown ones."""
+    from khepera_hil.experiments.fig6 import BASELINES, CONDITIONS
+
+    names = [n.strip() for n in args.conditions.split(",") if n.strip()]
+    unknown = [n for n in names if n not in CONDITIONS and n not in BASELINES]
+    if unknown or not names:
+        known = ", ".join([*CONDITIONS, *BASELINES])
+        args.parser.error(f"--conditions: unknown {', '.join(unknown) or 'none given'} ({known})")
+    return (
+        {n: CONDITIONS[n] for n in names if n in CONDITIONS},
+        {n: BASELINES[n] for n in names if n in BASELINES},
+    )
 
 
 def describe_fig6(result: Fig6Result, out_dir: Path) -> str:

@@ -50,6 +50,24 @@ class ExperimentConfig:
     """Where each run's rerun recording goes (``<dir>/<run>.rrd``); None records nothing."""
     recording: RecorderConfig = field(default_factory=RecorderConfig)
     """How much each recording keeps (frames thinned and downscaled by default)."""
+    hil: bool = False
+    """Each run on the real-time path: the robot behind a paced pty, the camera behind the
+    MJPEG server, the wall clock (:func:`khepera_hil.hil.hil_rig`)."""
+    realism: str | None = None
+    """Realism preset (none, lab); None: lab under ``hil``, else the world's (none)."""
+    time_scale: float = 1.0
+    """With ``hil``: world, line, camera rate and latency run this many times faster."""
+
+    def __post_init__(self) -> None:
+        if self.time_scale <= 0:
+            raise ValueError(f"time scale must be positive, got {self.time_scale}")
+        if self.time_scale != 1.0 and not self.hil:
+            raise ValueError("a time scale is for the real-time path (hil)")
+
+    @property
+    def realism_name(self) -> str:
+        """The realism preset the runs use."""
+        return self.realism or ("lab" if self.hil else "none")
 
 
 def every_tenth(progress: Progress | None, label: str) -> Callable[[int, int], None]:
@@ -69,13 +87,16 @@ def emulated(
     name: str = "experiment",
     recorder: RunLog | None = None,
 ) -> EmulatedRig:
-    """The built-in emulator with the synthetic camera and the tracker in the loop.
+    """The built-in emulator with the synthetic camera and the tracker in the loop: in
+    simulated time, or on the real-time path with ``config.hil``; with ``config.realism``.
 
     With ``config.record_dir`` set, the run is recorded to ``<record_dir>/<name>.rrd``.
     """
     from khepera_hil.connect import emulated_rig
+    from khepera_hil.hil import hil_rig
     from khepera_hil.recording import Recorder
     from sim.camera import CameraConfig
+    from sim.realism import realism_named
 
     if recorder is None and config.record_dir is not None:
         path = Path(config.record_dir) / f"{name}.rrd"
@@ -83,20 +104,40 @@ def emulated(
 
     w, h = config.camera_px
     camera = CameraConfig(width_px=w, height_px=h, seed=config.seed)
+    realism = realism_named(config.realism_name)
+    if config.hil:
+        return hil_rig(
+            world_config,
+            realism=realism,
+            time_scale=config.time_scale,
+            seed=config.seed,
+            camera_config=camera,
+            recorder=recorder,
+        )
     return emulated_rig(
         world_config,
         seed=config.seed,
         recorder=recorder,
         camera_config=camera,
         transport=config.transport,
+        realism=realism if config.realism else None,
     )
 
 
 def teleport(rig: EmulatedRig, pose: Pose) -> None:
     """Start a new trial: robot placed, sensors refreshed, the tracker searching afresh."""
     rig.world.set_pose(pose)
-    rig.clock.sleep(SETTLE_S)
+    rig.clock.sleep(SETTLE_S + _camera_delay_s(rig))
     rig.tracker.reset()
+
+
+def _camera_delay_s(rig: EmulatedRig) -> float:
+    """How long until a frame exposed after now can arrive (a hand placing the robot waits for
+    the camera to show it there): the realism's latency, its jitter and two frame periods."""
+    r = rig.world.config.realism
+    if r.camera_fps is None:
+        return 0.0
+    return r.latency_s + 3 * r.latency_jitter_s + 2 / r.camera_fps
 
 
 def fig6_world(
@@ -158,12 +199,15 @@ def load_or_train(
     config: ExperimentConfig,
     model: str | Path | None,
     progress: Progress | None = None,
+    *,
+    reuse: bool = True,
 ) -> tuple[ExtendedKohonenMap, dict[str, Any]]:
-    """The map from ``model``, else ``out_dir/model.npz`` if there, else collected and trained."""
+    """The map from ``model``, else ``out_dir/model.npz`` if there (and ``reuse``), else
+    collected and trained."""
     from khepera_hil.control import load_steering_map
 
     path = Path(model) if model else out_dir / "model.npz"
-    if path.exists():
+    if (model or reuse) and path.exists():
         return load_steering_map(path), {"path": str(path)}
     if model:
         raise FileNotFoundError(f"model {path} does not exist")

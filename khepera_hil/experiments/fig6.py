@@ -30,9 +30,9 @@ from khepera_hil.experiments.common import (
     WALL_CLEARANCE_MM,
     ExperimentConfig,
     Progress,
-    collect_and_train,
     emulated,
     fig6_world,
+    load_or_train,
     teleport,
 )
 from khepera_hil.robot import Point, Pose
@@ -140,6 +140,10 @@ class Fig6Settings:
     camera_px: list[int]
     arrival_mm: float
     dt_s: float
+    path: str = "simulated"
+    """simulated (simulated time, in-process) or hil (pty, MJPEG, wall clock)."""
+    realism: str = "none"
+    time_scale: float = 1.0
 
 
 @dataclass
@@ -277,16 +281,19 @@ def run_fig6(
     baselines: dict[str, Condition] | None = None,
     ekm: ExtendedKohonenMap | None = None,
     model_info: dict[str, Any] | None = None,
+    model: str | Path | None = None,
     progress: Progress | None = None,
 ) -> Fig6Result:
-    """Figure 6: every condition over the same seeded pairs; writes fig6.json and fig6.png."""
+    """Figure 6: every condition over the same seeded pairs; writes fig6.json and fig6.png.
+
+    The map is ``ekm``, else the one in ``model``, else collected and trained afresh."""
     from khepera_hil.plots import plot_fig6
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     c = config or ExperimentConfig()
     if ekm is None:
-        ekm, model_info = collect_and_train(out, c, progress)
+        ekm, model_info = load_or_train(out, c, model, progress, reuse=False)
     world = fig6_world(c.seed)
     arena = (world.arena_w_mm, world.arena_h_mm)
     todo = CONDITIONS if conditions is None else conditions
@@ -310,6 +317,9 @@ def run_fig6(
             camera_px=list(c.camera_px),
             arrival_mm=GotoConfig().arrival_mm,
             dt_s=GotoConfig().dt_s,
+            path="hil" if c.hil else "simulated",
+            realism=c.realism_name,
+            time_scale=c.time_scale,
         ),
         details={n: details(r) for n, r in all_runs.items()},
     )

@@ -87,8 +87,9 @@ def test_proximity_backs_the_robot_off_walls_the_margin_lets_it_reach(tmp_path):
 
 
 def test_under_lab_realism_each_example_is_the_true_displacement(tmp_path):
-    """A late, lossy, JPEG camera, lagging motors and a paced line: examples still measure
-    what the robot did, because both frames are exposed with the robot at rest."""
+    """A late, lossy, JPEG camera, lagging motors and a paced line: each example is what the
+    move did (from the pose at its speed command to the pose at rest afterwards) within what
+    the camera measures of two frames, because both frames show the robot at rest."""
     from khepera_hil.connect import emulated_rig
     from khepera_hil.control import displacement
     from sim.camera import CameraConfig
@@ -99,27 +100,36 @@ def test_under_lab_realism_each_example_is_the_true_displacement(tmp_path):
     camera = CameraConfig(width_px=800, height_px=450)
     with emulated_rig(world, camera_config=camera, realism=PRESETS["lab"]) as rig:
         rig.world.set_pose(Pose(500, 375, 0.3))
-        truth: dict[float, Pose] = {}
-        observe = rig.observe
+        at_command: list[Pose] = []  # where each move (not a stop) began
+        set_speeds, stop, stopping = rig.set_speeds, rig.stop, []
 
-        def observe_and_remember():
-            obs = observe()
-            truth[obs.t_s] = rig.world.pose_at(obs.t_s)[0]
-            return obs
+        def remember_and_set(left, right):
+            if not stopping:
+                at_command.append(rig.world.pose())
+            return set_speeds(left, right)
 
-        rig.observe = observe_and_remember
+        def stop_quietly():
+            stopping.append(True)
+            try:
+                stop()
+            finally:
+                stopping.clear()
+
+        rig.set_speeds, rig.stop = remember_and_set, stop_quietly
         with DatasetWriter(tmp_path / "d.csv") as writer:
-            collect(rig, writer, CollectConfig(n=12, seed=5, obstacle_proximity=0))
+            stats = collect(rig, writer, CollectConfig(n=12, seed=5, obstacle_proximity=0))
+        at_command.append(rig.world.pose())
+    assert stats.recoveries == stats.nudges == 0
     rows = list(csv.DictReader((tmp_path / "d.csv").open()))
     assert len(rows) == 12
     errors = []
-    for row in rows:
-        start, end = truth[float(row["t_start_s"])], truth[float(row["t_end_s"])]
+    assert len(at_command) == 13
+    for row, start, end in zip(rows, at_command, at_command[1:], strict=False):
         theta, delta = displacement(start, end)
         errors.append((float(row["theta_rad"]) - theta, float(row["delta_mm"]) - delta))
         assert float(row["dt_s"]) == pytest.approx(1.0, abs=0.02)
         assert float(row["t_end_s"]) - float(row["t_start_s"]) > 1.1  # stopped and settled
     theta_err, delta_err = np.abs(np.array(errors)).T
-    # what the tracker measures of one frame at 800x450 (the ideal camera does no better)
-    assert np.median(theta_err) < 0.006 and theta_err.max() < 0.03
-    assert np.median(delta_err) < 0.1 and delta_err.max() < 0.3
+    # two frames' tracking error at 800x450 through JPEG (heading sigma ~6 mrad a frame)
+    assert np.median(theta_err) < 0.012 and theta_err.max() < 0.04
+    assert np.median(delta_err) < 0.2 and delta_err.max() < 0.5
