@@ -13,6 +13,7 @@ import importlib
 import logging
 import os
 import pkgutil
+import select
 import signal
 import sys
 import threading
@@ -23,6 +24,7 @@ from khepera_hil import __version__, commands
 EXIT_ERROR = 1
 EXIT_INTERRUPTED = 130
 EXIT_TERMINATED = 128 + signal.SIGTERM
+EXIT_BROKEN_PIPE = 128 + signal.SIGPIPE  # as a tool the pipe's SIGPIPE had ended
 
 
 class Terminated(BaseException):
@@ -55,6 +57,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "-v", "--verbose", action="count", default=0, help="more logging (-vv: serial traffic)"
     )
+    parser.add_argument(
+        "-q", "--quiet", action="count", default=0, help="errors only: no progress, no warnings"
+    )
     parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for info in sorted(pkgutil.iter_modules(commands.__path__), key=lambda m: m.name):
@@ -62,35 +67,99 @@ def build_parser() -> argparse.ArgumentParser:
             continue  # shared option helpers, not commands
         module = importlib.import_module(f"{commands.__name__}.{info.name}")
         module.register(sub)
+    for command in sub.choices.values():
+        _add_verbosity(command)
     return parser
+
+
+def _add_verbosity(parser: argparse.ArgumentParser) -> None:
+    """``-v``/``-q`` after the (innermost) subcommand too, counted with those before it."""
+    nested = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    for action in nested:
+        for command in action.choices.values():
+            _add_verbosity(command)
+    if nested:
+        return
+    parser.add_argument(
+        "-v", "--verbose", action="count", default=0, dest="verbose_after", help="more logging"
+    )
+    parser.add_argument(
+        "-q", "--quiet", action="count", default=0, dest="quiet_after", help="errors only"
+    )
+
+
+def _log_level(args: argparse.Namespace) -> int:
+    loudness = args.verbose + args.verbose_after - args.quiet - args.quiet_after
+    return {-1: logging.ERROR, 0: logging.WARNING, 1: logging.INFO}.get(
+        max(min(loudness, 2), -1), logging.DEBUG
+    )
+
+
+def _quiet_native_logs(stderr_is_terminal: bool) -> None:
+    """rerun's Rust logger writes ANSI-coloured lines to stderr; off a terminal they are noise
+    in a log file or a pipe, so they are off there unless the user set RUST_LOG."""
+    if not stderr_is_terminal:
+        os.environ.setdefault("RUST_LOG", "off")
+        os.environ.setdefault("NO_COLOR", "1")
+
+
+def _stdout_closed_early() -> int:
+    """stdout's reader went away (``khepera-hil inspect --json | head``): stop quietly, and
+    let nothing try to flush into the closed pipe at exit."""
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, sys.stdout.fileno())
+    os.close(devnull)
+    return EXIT_BROKEN_PIPE
+
+
+def _stdout_is_broken() -> bool:
+    """Whether stdout is a pipe whose reader has gone (poll flags the write end with POLLERR)."""
+    try:
+        poll = select.poll()
+        poll.register(sys.stdout.fileno(), select.POLLOUT)
+        return any(events & select.POLLERR for _, events in poll.poll(0))
+    except (AttributeError, OSError, ValueError):  # no fileno, no poll on this platform
+        return False
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     # FFmpeg (inside OpenCV) prints its own lines for every stream hiccup; ours say what matters
     os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
+    _quiet_native_logs(sys.stderr.isatty())
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
-    level = (logging.WARNING, logging.INFO, logging.DEBUG)[min(args.verbose, 2)]
-    logging.basicConfig(level=level, format="%(asctime)s %(name)s %(levelname)s: %(message)s")
+    logging.basicConfig(
+        level=_log_level(args), format="%(asctime)s %(name)s %(levelname)s: %(message)s"
+    )
     restore_sigterm = _terminate_by_exception()
     try:
-        return int(args.func(args) or 0)
+        code = int(args.func(args) or 0)
+        sys.stdout.flush()  # here, not at exit, so a closed pipe is seen while it can be handled
+        return code
     except Terminated:
         print("khepera-hil: terminated", file=sys.stderr)
         return EXIT_TERMINATED
     except KeyboardInterrupt:
         print("khepera-hil: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except BrokenPipeError as e:
+        if _stdout_is_broken():
+            return _stdout_closed_early()
+        return _error(args, e)
     except Exception as e:  # the one place a user-facing error becomes a message
-        if args.debug:
-            raise
-        print(f"khepera-hil {args.command}: error: {type(e).__name__}: {e}", file=sys.stderr)
-        return EXIT_ERROR
+        return _error(args, e)
     finally:
         restore_sigterm()
+
+
+def _error(args: argparse.Namespace, e: Exception) -> int:
+    if args.debug:
+        raise  # the exception being handled, with its traceback
+    print(f"khepera-hil {args.command}: error: {type(e).__name__}: {e}", file=sys.stderr)
+    return EXIT_ERROR
 
 
 if __name__ == "__main__":

@@ -2,9 +2,10 @@
 
 On a terminal (``stream.isatty()``) progress is a tqdm bar rewritten in place with ``\\r``;
 anywhere else (a pipe, a log file, CI) it is a plain line about every tenth of the way (or
-every ``interval_s`` when the total is unknown) and one at the end, never a ``\\r``. Commands
-build one per task and hand its bound methods to the code doing the work, which stays free of
-any output (``ekm.fit(progress=bar.callback)``, ``collect(..., progress=...)``)::
+every ``interval_s`` when the total is unknown) and one at the end, never a ``\\r``;
+``khepera-hil -q`` (logging above WARNING) silences it. Commands build one per task and hand
+its bound methods to the code doing the work, which stays free of any output
+(``ekm.fit(progress=bar.callback)``, ``collect(..., progress=...)``)::
 
     with Progress("training", total=steps, unit="step") as bar:
         for done in ...:
@@ -15,6 +16,7 @@ any output (``ekm.fit(progress=bar.callback)``, ``collect(..., progress=...)``):
 from __future__ import annotations
 
 import io
+import logging
 import os
 import sys
 import time
@@ -23,6 +25,8 @@ from types import TracebackType
 from typing import TextIO
 
 from tqdm import tqdm
+
+_log = logging.getLogger(__name__)
 
 CountCallback = Callable[[int, int], None]
 """``(done, total)``: the callback shape the workers (EKM training, collection, sweeps) take."""
@@ -49,7 +53,8 @@ class Progress:
         self._last_line_at, self._last_line_step = self._started, 0
         self._closed = False
         self._bar: tqdm | None = None
-        if _is_terminal(self._out):
+        self._silent = not _log.isEnabledFor(logging.WARNING)  # -q
+        if _is_terminal(self._out) and not self._silent:
             sized = _width(self._out) > 0  # a terminal that reports no size (a bare pty) gets 80x24
             self._bar = tqdm(
                 total=total,
@@ -78,7 +83,7 @@ class Progress:
             if status:
                 self._bar.set_postfix_str(status, refresh=False)
             self._bar.update(done - self._bar.n)
-        elif self._line_due(done):
+        elif self._line_due(done) and not self._silent:
             self._line()
 
     def advance(self, n: int = 1, status: str = "") -> None:
@@ -92,6 +97,8 @@ class Progress:
     def note(self, text: str) -> None:
         """A line of its own (``label: text``); on a terminal the bar is redrawn below it."""
         line = f"{self.label}: {text}"
+        if self._silent:
+            return
         if self._bar is not None:
             self._bar.write(line, file=self._out)
         else:
@@ -107,7 +114,7 @@ class Progress:
             if status:
                 self._bar.set_postfix_str(status, refresh=False)
             self._bar.close()
-        elif self._last_line_step != self._done or status:
+        elif not self._silent and (self._last_line_step != self._done or status):
             self._status = status or self._status
             self._line()
 

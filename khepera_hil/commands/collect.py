@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from typing import Any
 
@@ -43,6 +44,11 @@ def register(subparsers: Any) -> None:
         help="distance from the walls that triggers a move back to the centre, mm (100)",
     )
     add_robot_args(p)
+    p.add_argument(
+        "--json",
+        action="store_true",
+        help='print {"dataset", "examples", "new", "discarded", "recoveries"} as JSON',
+    )
     p.set_defaults(func=run, parser=p)
 
 
@@ -70,6 +76,8 @@ def run(args: argparse.Namespace) -> int:
     held = count_examples(out) if args.resume else 0
     if args.resume and held >= args.n:
         print(f"collect: {out} already holds {held} examples", file=sys.stderr)
+        if args.json:
+            print(json.dumps(_report(out, held, 0, 0, 0)))
         return 0
     out.parent.mkdir(parents=True, exist_ok=True)
     provenance = {
@@ -89,12 +97,27 @@ def run(args: argparse.Namespace) -> int:
         start = writer.count
         with Progress("collected", total=config.n, unit="example") as bar:
             stats = collect(robot, writer, config, progress=_reporting(bar))
-    print(
-        f"collect: {start + stats.recorded} examples in {out} ({stats.recorded} new, "
-        f"{stats.discarded} discarded without the robot, {stats.recoveries} moves away from "
-        f"walls or obstacles)"
-    )
+    report = _report(out, start + stats.recorded, stats.recorded, stats.discarded, stats.recoveries)
+    print(json.dumps(report) if args.json else _describe(report))
     return 0
+
+
+def _report(out: Any, examples: int, new: int, discarded: int, recoveries: int) -> dict:
+    return {
+        "dataset": str(out),
+        "examples": examples,
+        "new": new,
+        "discarded": discarded,
+        "recoveries": recoveries,
+    }
+
+
+def _describe(r: dict) -> str:
+    return (
+        f"collect: {r['examples']} examples in {r['dataset']} ({r['new']} new, "
+        f"{r['discarded']} discarded without the robot, {r['recoveries']} moves away from "
+        "walls or obstacles)"
+    )
 
 
 def _reporting(bar: Any) -> Any:

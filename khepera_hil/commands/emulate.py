@@ -105,13 +105,6 @@ def register(subparsers) -> None:
             "--realism lab those a lab would have estimated"
         ),
     )
-    p.add_argument(
-        "-v",
-        "--verbose",
-        action="count",
-        default=argparse.SUPPRESS,
-        help="log the serial traffic (stderr)",
-    )
     p.set_defaults(func=run, parser=p)
 
 

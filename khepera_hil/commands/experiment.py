@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -133,6 +135,7 @@ def run(args: argparse.Namespace) -> int:
         time_scale=args.time_scale,
     )
     progress = Progress(f"experiment {args.figure}").note
+    say = _human_text(args.json)
     started = time.time()
     result: dict[str, Any]
     if args.figure == "fig6":
@@ -144,12 +147,12 @@ def run(args: argparse.Namespace) -> int:
             model=args.model,
             progress=progress,
         )
-        print(describe_fig6(fig6, out))
+        say(describe_fig6(fig6, out))
         result = fig6.to_dict()
     elif args.figure == "fig4":
         path = ex.run_fig4(out, config, model=args.model, progress=progress)
         result = {"figure": str(path)}
-        print(f"experiment fig4: wrote {path}")
+        say(f"experiment fig4: wrote {path}")
     else:
         fig7 = ex.run_fig7(
             out,
@@ -159,10 +162,10 @@ def run(args: argparse.Namespace) -> int:
             delta_mm=args.delta,
             progress=progress,
         )
-        print(describe_fig7(fig7, out))
+        say(describe_fig7(fig7, out))
         result = fig7.to_dict()
     if record_dir is not None:
-        print(describe_recordings(record_dir, since=started))
+        say(describe_recordings(record_dir, since=started))
     if args.json:
         print(json.dumps(result, indent=2))
     return 0
@@ -181,6 +184,12 @@ def _conditions(args: argparse.Namespace) -> tuple[dict[str, Any], dict[str, Any
         {n: CONDITIONS[n] for n in names if n in CONDITIONS},
         {n: BASELINES[n] for n in names if n in BASELINES},
     )
+
+
+def _human_text(json_on_stdout: bool) -> Callable[[str], None]:
+    """Where the tables for a person go: stdout, or stderr when stdout carries the JSON."""
+    stream = sys.stderr if json_on_stdout else sys.stdout
+    return lambda text: print(text, file=stream)
 
 
 def describe_fig6(result: Fig6Result, out_dir: Path) -> str:

@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import json
+import logging
 import subprocess
 import sys
 
 import pytest
+from command_runner import run_command
 
 from khepera_hil import __version__
-from khepera_hil.cli import build_parser, main
+from khepera_hil.cli import EXIT_BROKEN_PIPE, _log_level, build_parser, main
 
 COMMANDS = sorted(build_parser()._subparsers._group_actions[0].choices)
 
@@ -110,3 +113,70 @@ def test_a_bad_option_value_is_a_one_line_usage_error(argv, message, capsys, tmp
     assert e.value.code == 2
     assert err[-1].startswith(f"khepera-hil {argv[0]}: error: ") and message in err[-1]
     assert not any("Traceback" in line for line in err)
+
+
+def khepera(*argv: str, **popen) -> subprocess.Popen:
+    """``khepera-hil`` in a child process, as a user starts it (stdout and stderr pipes)."""
+    popen.setdefault("stdout", subprocess.PIPE)
+    popen.setdefault("stderr", subprocess.PIPE)
+    return subprocess.Popen([sys.executable, "-m", "khepera_hil", *argv], text=True, **popen)
+
+
+@pytest.mark.parametrize(
+    ("argv", "level"),
+    [
+        (["goto", "--emulator", "--target", "1,1"], logging.WARNING),
+        (["-v", "goto", "--emulator", "--target", "1,1"], logging.INFO),
+        (["goto", "--emulator", "--target", "1,1", "-v"], logging.INFO),
+        (["-v", "goto", "-v", "--emulator", "--target", "1,1"], logging.DEBUG),
+        (["goto", "--emulator", "--target", "1,1", "-q"], logging.ERROR),
+        (["-q", "goto", "--emulator", "--target", "1,1"], logging.ERROR),
+        (["calibrate", "intrinsics", "--emulator", "--out", "c.yaml", "-vv"], logging.DEBUG),
+    ],
+)
+def test_verbosity_counts_before_and_after_the_subcommand(argv, level):
+    assert _log_level(build_parser().parse_args(argv)) == level
+
+
+def test_a_run_to_a_viewer_that_is_not_there_keeps_stdout_json_and_stderr_plain(tmp_path):
+    """--json: only JSON on stdout; -vv after the subcommand logs the serial traffic; rerun's
+    own (ANSI-coloured) complaints about the missing viewer stay off a stderr that is a pipe."""
+    argv = ["goto", "--emulator", "--analytic", "--target", "300,300", "--camera-size", "640x480"]
+    argv += ["--rrd", str(tmp_path / "g.rrd"), "--connect", "rerun+http://127.0.0.1:9/proxy"]
+    proc = khepera(*argv, "--json", "-vv")
+    out, err = proc.communicate(timeout=180)
+    assert proc.returncode == 0, err
+    assert json.loads(out)["reason"] == "arrived"  # the whole of stdout is one JSON object
+    assert "DEBUG" in err and "D,0,0" in err  # the traffic, down to the final stop
+    assert "\x1b[" not in err
+
+
+def test_a_reader_that_stops_early_ends_the_command_quietly(tmp_path):
+    from khepera_hil.recording import Recorder
+    from khepera_hil.robot import WheelSpeeds
+
+    path = tmp_path / "run.rrd"
+    with Recorder.open("probe", path=path) as rec:
+        for step in range(5):
+            rec.set_step(step, step * 0.5)
+            rec.log_speeds(WheelSpeeds(3, -3))
+    proc = khepera("inspect", str(path), "--json")
+    proc.stdout.close()  # `| head -0`: the reader is gone before anything is written
+    err = proc.stderr.read()
+    proc.wait(timeout=120)
+    assert proc.returncode == EXIT_BROKEN_PIPE
+    assert err == ""  # no traceback, no "Exception ignored ... BrokenPipeError"
+
+
+def test_experiment_json_is_the_only_thing_on_stdout(tmp_path):
+    from test_train import write_dataset
+
+    from khepera_hil.commands import train
+
+    data, model = write_dataset(tmp_path / "d.csv", n=200), tmp_path / "m.npz"
+    assert run_command(train, ["train", str(data), "--out", str(model), "--steps", "500"]) == 0
+    proc = khepera("experiment", "fig4", "--model", str(model), "--out", str(tmp_path), "--json")
+    out, err = proc.communicate(timeout=180)
+    assert proc.returncode == 0, err
+    assert json.loads(out) == {"figure": str(tmp_path / "fig4.png")}
+    assert "wrote" in err and (tmp_path / "fig4.png").stat().st_size > 1000

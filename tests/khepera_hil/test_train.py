@@ -177,3 +177,10 @@ def test_train_progress_is_a_live_bar_on_a_terminal(tmp_path):
             os.close(follower)
     assert proc.returncode == 0
     assert b"\r" in seen.replace(b"\r\n", b"") and b"2000/2000" in seen
+
+
+def test_train_quiet_after_the_subcommand_shows_no_progress(tmp_path):
+    data = write_dataset(tmp_path / "data.csv", n=100)
+    run = khepera("train", str(data), "--out", str(tmp_path / "m.npz"), "--steps", "500", "-q")
+    assert run.returncode == 0, run.stderr
+    assert "training:" not in run.stderr and "model:" in run.stdout
