@@ -2,7 +2,8 @@
 
 Intrinsics are stored in OpenCV's own FileStorage format (YAML, JSON or XML by extension, nodes
 ``camera_matrix``, ``distortion_coefficients``, ``image_width``, ``image_height``, as OpenCV's
-calibration sample writes them), so files from other OpenCV tools load too.
+calibration sample writes them), so files from other OpenCV tools load too; a YAML file without
+OpenCV's ``%YAML:1.0`` header is read as ROS ``camera_info`` (:mod:`vision.camera_info`).
 
 The floor mapping comes from the four corner markers (16 marker corners, least squares) and is a
 full camera pose, so a point seen at any height above the floor (the robot's marker) is found by
@@ -25,6 +26,10 @@ import numpy as np
 from vision.markers import MarkerLayout, aruco_dictionary
 
 FILE_SUFFIXES = (".yaml", ".yml", ".json", ".xml")
+FILE_STORAGE = (
+    "OpenCV FileStorage (camera_matrix and distortion_coefficients as !!opencv-matrix, "
+    "image_width, image_height)"
+)
 DIST_COEFF_COUNTS = (4, 5, 8, 12, 14)
 
 
@@ -102,6 +107,11 @@ class Intrinsics:
             raise CalibrationError(f"intrinsics file {path} does not exist")
         if path.stat().st_size == 0:
             raise CalibrationError(f"intrinsics file {path} is empty")
+        if path.suffix.lower() in (".yaml", ".yml"):
+            from vision.camera_info import load_camera_info, looks_like_camera_info
+
+            if looks_like_camera_info(path.read_text(errors="replace")):
+                return load_camera_info(path)
         try:
             fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
         except (cv2.error, SystemError) as e:  # a parse error surfaces as either
@@ -112,6 +122,8 @@ class Intrinsics:
             raise CalibrationError(f"cannot read intrinsics file {path}")
         try:
             values = {name: _read_node(fs, name, path) for name in _NODES}
+        except cv2.error:  # a node of the right name but not OpenCV's type (an untagged map)
+            raise CalibrationError(f"intrinsics file {path} is not {FILE_STORAGE}") from None
         finally:
             fs.release()
         try:

@@ -75,7 +75,7 @@ def test_loads_a_file_as_the_opencv_calibration_sample_writes_it(tmp_path):
 @pytest.mark.parametrize(
     ("text", "message"),
     [
-        ("camera_matrix: [1, 2\n  oops: {", "not valid FileStorage"),
+        ("camera_matrix: [1, 2\n  oops: {", "neither OpenCV FileStorage .* nor ROS camera_info"),
         (OPENCV_SAMPLE_YAML.replace("camera_matrix", "camera_matrx"), "no node 'camera_matrix'"),
         (
             OPENCV_SAMPLE_YAML.replace("rows: 5", "rows: 1")
