@@ -116,7 +116,9 @@ class Exchange:
 
     # --- one attempt ---
 
-    def attempt(self, line: bytes, letter: str, *, check_first: bool = False) -> tuple[tuple, str]:
+    def attempt(
+        self, line: bytes, letter: str, *, check_first: bool = False
+    ) -> tuple[protocol.Values, str]:
         """Send ``line`` with a check command; the values and text of the proven reply.
 
         ``check_first`` puts the check before the command (its reply must then come right before
@@ -254,7 +256,7 @@ class Exchange:
             raise AttemptFailed(BadReply, str(e), e.raw) from None
 
 
-def decode(raw: bytes, text: str, letter: str) -> tuple:
+def decode(raw: bytes, text: str, letter: str) -> protocol.Values:
     """The reply's values, or the failure its line is."""
     try:
         return protocol.decode_reply(raw, letter)

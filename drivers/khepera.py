@@ -341,7 +341,7 @@ class Khepera:
 
     def _transact(
         self, line: bytes, letter: str, attempts: int, repeatable: bool = True, urgent: bool = False
-    ) -> tuple:
+    ) -> protocol.Values:
         """Up to ``attempts`` checked attempts, each on a line proven in step first (an
         ``urgent`` command, the stop, goes out at once, its check first so that it is the last
         thing the robot hears, and is proven by the check alone)."""

@@ -7,6 +7,7 @@ See ``shared/docs/khepera-protocol.md`` for the reference this follows.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 BANNER_FIRST = "ROM of minirobot KHEPERA"
@@ -87,7 +88,13 @@ class CommandSpec:
     idempotent: bool
 
 
-def _spec(letter: str, name: str, args=(), reply=(), idempotent=False) -> CommandSpec:
+def _spec(
+    letter: str,
+    name: str,
+    args: Sequence[tuple[int, int]] = (),
+    reply: Sequence[tuple[int, int]] = (),
+    idempotent: bool = False,
+) -> CommandSpec:
     return CommandSpec(letter, name, tuple(args), tuple(reply), idempotent)
 
 
@@ -181,7 +188,11 @@ def encode_error(message: str = PROTOCOL_ERROR) -> bytes:
     return f"z,{message}".encode("ascii") + REPLY_TERMINATOR
 
 
-def decode_reply(line: bytes, letter: str) -> tuple[int, ...] | tuple[str, ...]:
+Values = tuple[int, ...] | tuple[str, ...]
+"""A reply's values: integers for every command but B (two version strings) and T."""
+
+
+def decode_reply(line: bytes, letter: str) -> Values:
     """Parse the reply to command ``letter`` into typed values.
 
     Integers for every command but ``B`` (two version strings) and ``T`` (the nested reply as
@@ -268,7 +279,7 @@ def _ints(fields: list[str], raw: bytes, error: type[ProtocolError]) -> tuple[in
 
 def _check_values(
     ranges: tuple[tuple[int, int], ...],
-    values: tuple,
+    values: tuple[object, ...],
     what: str,
     error: type[ProtocolError],
     raw: bytes = b"",

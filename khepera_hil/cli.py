@@ -42,7 +42,11 @@ def _terminate_by_exception() -> Callable[[], None]:
     if threading.current_thread() is not threading.main_thread():
         return lambda: None
     previous = signal.signal(signal.SIGTERM, _raise_terminated)
-    return lambda: signal.signal(signal.SIGTERM, previous or signal.SIG_DFL)
+
+    def undo() -> None:
+        signal.signal(signal.SIGTERM, previous or signal.SIG_DFL)
+
+    return undo
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -114,6 +114,7 @@ def collect(
                     lost = _lost(robot, c, stats, lost, before)
                     before = None
                     continue
+            assert before.robot is not None  # an ok sighting has the robot
             if _near_wall(before.robot, c):
                 _recover(robot, c, stats, eye)
                 before = None
@@ -142,6 +143,7 @@ def collect(
 
 def _example(sent: WheelSpeeds, dt_s: float, before: Observation, after: Observation) -> Example:
     b, a = before.robot, after.robot
+    assert b is not None and a is not None  # examples are made of sightings only
     theta, delta = displacement(b, a)
     return Example(
         wl=sent.left,
@@ -275,8 +277,10 @@ def _recover(robot: Robot, c: CollectConfig, stats: CollectStats, eye: _Eye) -> 
     clear = c.margin_mm + 0.25 * (min(w, h) / 2 - c.margin_mm)
     obs = eye.moving()
     for _ in range(c.recovery_steps):
-        phi, rho = obs.robot.bearing_to(centre)
-        if _wall_distance_mm(obs.robot, c.arena_mm) >= clear or rho < 30.0:
+        pose = obs.robot
+        assert pose is not None  # the eye returns sightings only
+        phi, rho = pose.bearing_to(centre)
+        if _wall_distance_mm(pose, c.arena_mm) >= clear or rho < 30.0:
             robot.set_speeds(0, 0)
             return
         if abs(phi) > 0.3:

@@ -503,7 +503,7 @@ class _GotoLoop:
                 continue
             if obs.target is not None and self.target is None:
                 self.sightings.append(obs.target)
-            if obs.ok:
+            if obs.ok and obs.robot is not None:
                 self._use_fix(obs.robot, obs.t_s)
                 if self.target is None and not self.sightings and attempt < self.c.max_lost:
                     continue  # the robot but not yet the target marker: look again
@@ -540,6 +540,8 @@ class _GotoLoop:
         self.belief_s = now
 
     def _drive(self, step: int, theta: float, rho: float, fix: Pose | None, goal: Point) -> None:
+        believed = self.believed
+        assert believed is not None  # the loop drives only once it believes a pose
         decision = self.steering.choose(theta, rho)
         clock = self.robot.clock
         before = clock.now()
@@ -547,12 +549,12 @@ class _GotoLoop:
         self.log.sent((before + clock.now()) / 2, self.sent)  # the robot took it mid-exchange
         clock.sleep(self.c.dt_s)
         predicted = self.steering.predict(self.sent)
-        _log_step(self.recorder, self.steering, decision, self.believed, goal)
+        _log_step(self.recorder, self.steering, decision, believed, goal)
         adapting = self.adapter is not None and self.adapter.active
         record = StepRecord(
             step,
             self.robot.clock.now(),
-            self.believed,
+            believed,
             fix,
             decision.query,
             decision.winner,

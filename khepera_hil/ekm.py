@@ -404,7 +404,7 @@ class ExtendedKohonenMap:
         """The output for input ``x``: the forward winner's fan-out (one vector or a batch)."""
         winners = np.atleast_1d(self.winner_forward(x))
         out = self.fan_out[winners]
-        return out[0] if np.ndim(x) == 1 else out
+        return np.asarray(out[0] if np.ndim(x) == 1 else out)
 
     def winner_backward(
         self, y: Any, order: Sequence[int | str] | None = None, tol: Any = None
@@ -433,7 +433,7 @@ class ExtendedKohonenMap:
         """
         winners = np.atleast_1d(self.winner_backward(y, order, tol))
         out = self.fan_in[winners]
-        return out[0] if np.ndim(y) == 1 else out
+        return np.asarray(out[0] if np.ndim(y) == 1 else out)
 
     def _ordered_competition(self, target: np.ndarray, order: list[int], tol: Any) -> np.ndarray:
         tols = self._tolerances(order, tol)
@@ -444,7 +444,7 @@ class ExtendedKohonenMap:
             best = err.min(1, keepdims=True)
             alive &= err <= best + tolerance
             last = err
-        return np.where(alive, last, np.inf).argmin(1)
+        return np.asarray(np.where(alive, last, np.inf).argmin(1))
 
     def _order(self, order: Sequence[int | str]) -> list[int]:
         indices = []
@@ -510,7 +510,7 @@ class ExtendedKohonenMap:
     def forward_rmse(self, X: Any, Y: Any) -> np.ndarray:
         """Root-mean-square forward error per output component, in output units."""
         X, Y = self._examples(X, Y)
-        return np.sqrt(((self.forward(X) - Y) ** 2).mean(0))
+        return np.asarray(np.sqrt(((self.forward(X) - Y) ** 2).mean(0)))
 
     def quality(self, X: Any, Y: Any) -> Quality:
         """All three measures on the given examples."""
@@ -565,7 +565,7 @@ class ExtendedKohonenMap:
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
             with open(tmp, "wb") as f:
-                np.savez(f, **arrays)
+                np.savez(f, **arrays)  # type: ignore[arg-type]  # numpy's stub reads ** as flags
             os.replace(tmp, path)
         except OSError as e:
             with contextlib.suppress(OSError):
@@ -713,7 +713,7 @@ def _safe_std(a: np.ndarray) -> np.ndarray:
 
 def _sq_dist(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """(n, m) squared Euclidean distances between rows of ``a`` (n, d) and ``b`` (m, d)."""
-    return ((a[:, None, :] - b[None, :, :]) ** 2).sum(-1)
+    return np.asarray(((a[:, None, :] - b[None, :, :]) ** 2).sum(-1))
 
 
 __all__ = [

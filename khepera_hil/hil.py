@@ -55,6 +55,7 @@ def hil_rig(
         driver = Khepera(lab.port, baudrate=realism.baud or 9600, clock=clock, stop_on_exit=False)
         with _closing_on_error(driver.close):
             driver.connect()
+            assert lab.server is not None  # served with a camera port
             camera = HttpCamera(lab.server.frame_url, clock=clock)
             log = recorder or NULL_LOG
             log.log_arena(

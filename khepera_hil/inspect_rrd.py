@@ -194,7 +194,7 @@ def _read(shown: Path, path: Path, layout: rrd_file.RrdLayout) -> RecordingData:
     """Read ``path`` (``shown`` itself or its whole-record prefix) with rerun's reader."""
     from rerun.chunk import RrdReader
 
-    rows: dict[str, list[tuple[dict, dict]]] = {}
+    rows: dict[str, list[tuple[tuple[int, int, int], dict[str, Any]]]] = {}
     static: dict[str, dict[str, Any]] = {}
     blob_bytes: Counter[str] = Counter()
     with warnings.catch_warnings():
@@ -268,7 +268,7 @@ def _add_chunk(chunk: Any, rows: dict, static: dict, blob_bytes: Counter) -> Non
         out.append(((times["step"][i], sim[i], wall[i]), {k: v[i] for k, v in comps.items()}))
 
 
-def _series(entity: str, rows: list[tuple[tuple[int, int, int], dict]]) -> Series:
+def _series(entity: str, rows: list[tuple[tuple[int, int, int], dict[str, Any]]]) -> Series:
     rows = sorted(rows, key=lambda r: r[0][0])
     names = sorted({k for _, comps in rows for k in comps})
     return Series(
@@ -295,7 +295,9 @@ def summarize(data: RecordingData) -> RunSummary:
     run = data.properties.get("run", {})
     steps = np.unique(np.concatenate([s.steps for s in data.series.values()] or [np.zeros(0)]))
     sims = np.concatenate([s.sim_s for s in data.series.values()] or [np.zeros(0)])
-    walls = np.concatenate([s.wall_ns[s.wall_ns > 0] for s in data.series.values()] or [[]])
+    walls = np.concatenate(
+        [s.wall_ns[s.wall_ns > 0] for s in data.series.values()] or [np.zeros(0, np.int64)]
+    )
     source, path_len, final = _path(data)
     target = _last_target(data)
     final_distance = (

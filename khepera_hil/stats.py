@@ -107,8 +107,8 @@ def compare_paired(a: Sequence[bool], b: Sequence[bool]) -> PairedComparison:
 
 
 def paired_difference_interval(
-    a: Sequence[float],
-    b: Sequence[float],
+    a: Sequence[float] | np.ndarray,
+    b: Sequence[float] | np.ndarray,
     statistic: Callable[[np.ndarray], float] = np.mean,
     confidence: float = CONFIDENCE,
 ) -> Interval:

@@ -66,6 +66,7 @@ class FrameCache:
         if not changed:
             return
         assert self._background is not None and self._canvas is not None
+        assert self._image is not None
         region = _grow(_union(changed), [s.roi for s in sprites])
         x0, y0, x1, y1 = region
         self._canvas[y0:y1, x0:x1] = self._background[y0:y1, x0:x1]

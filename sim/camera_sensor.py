@@ -27,7 +27,7 @@ def fresh_noise(image: np.ndarray, sigma: float, seed: int, n: int) -> np.ndarra
         return image.copy()
     cv2.setRNGSeed(frame_seed(seed, n))
     noise = np.empty(image.shape[:2], np.int16)
-    cv2.randn(noise, 0.0, float(sigma))
+    cv2.randn(noise, 0.0, float(sigma))  # type: ignore[call-overload]  # the stub wants Scalars
     return cv2.add(image, cv2.merge([noise, noise, noise]), dtype=cv2.CV_8U)
 
 

@@ -54,8 +54,13 @@ class Emulator:
         if clock_pacing and not self.world.clock.simulated:
             raise ValueError("clock_pacing needs a world on a simulated clock")
         self.device = KheperaDevice(self.world, turrets=turrets)
-        pacing = {"sim_clock": self.world.clock, "sim_baud": baud} if clock_pacing else {}
-        self.link = DeviceLink(self.device, faults, firmware_delay_s, **pacing)
+        self.link = DeviceLink(
+            self.device,
+            faults,
+            firmware_delay_s,
+            sim_clock=self.world.clock if clock_pacing else None,
+            sim_baud=baud if clock_pacing else None,
+        )
         wall_baud = None if clock_pacing else baud
         self.transport = transport
         self._pty: PtyTransport | None = None

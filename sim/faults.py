@@ -23,6 +23,7 @@ import random
 import threading
 from collections import Counter
 from dataclasses import dataclass
+from typing import Any
 
 FAULT_KINDS = ("reset", "drop", "corrupt", "garbage", "merge", "late", "split")
 _TERMINATORS = (0x0A, 0x0D)
@@ -76,7 +77,7 @@ class FaultConfig:
     def parse(cls, spec: str) -> FaultConfig:
         """Build from ``name=value,name=value`` (fault kinds, ``seed``, ``late_s``, ...)."""
         fields = {f.name: f.type for f in dataclasses.fields(cls)}
-        values: dict[str, float | int] = {}
+        values: dict[str, Any] = {}
         for item in filter(None, (part.strip() for part in spec.split(","))):
             name, sep, text = item.partition("=")
             name = name.strip()

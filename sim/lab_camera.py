@@ -74,9 +74,16 @@ class LabCamera(FrameSource):
         self._closed = True
         self.camera.close()
 
+    @property
+    def _grid_fps(self) -> float:
+        """The exposure grid's rate; only asked for when the camera has one."""
+        fps = self.realism.camera_fps
+        assert fps is not None
+        return fps
+
     def exposure_s(self, k: int) -> float:
         """World time frame ``k`` is exposed (the middle of its shutter time)."""
-        return k / self.realism.camera_fps
+        return k / self._grid_fps
 
     def delivery_s(self, k: int) -> float:
         """World time frame ``k`` reaches a consumer."""
@@ -85,7 +92,7 @@ class LabCamera(FrameSource):
     def _newest_delivered(self, now_s: float) -> int | None:
         """The newest frame delivered by ``now_s`` and not handed over yet (None: none)."""
         r = self.realism
-        top = math.floor((now_s - r.latency_s) * r.camera_fps) + 1
+        top = math.floor((now_s - r.latency_s) * self._grid_fps) + 1
         for k in range(top, max(top - _LOOKBACK, self._last), -1):
             if k >= 0 and self.delivery_s(k) <= now_s and not r.dropped(self.seed, k):
                 return k
@@ -94,7 +101,7 @@ class LabCamera(FrameSource):
     def _next_delivered(self) -> int:
         """The first frame that will be delivered after the newest one already due or handed."""
         now = self.clock.now()
-        k = max(self._last + 1, math.floor((now - self.realism.latency_s) * self.fps) - 1, 0)
+        k = max(self._last + 1, math.floor((now - self.realism.latency_s) * self._grid_fps) - 1, 0)
         while self.delivery_s(k) < now or self.realism.dropped(self.seed, k):
             k += 1
         return k
@@ -118,9 +125,10 @@ class LabCamera(FrameSource):
 def jpeg_roundtrip(image: np.ndarray, quality: int) -> np.ndarray:
     """``image`` as a consumer sees it after JPEG compression at ``quality``."""
     ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
-    if not ok:
+    decoded = cv2.imdecode(buf, cv2.IMREAD_COLOR) if ok else None
+    if decoded is None:
         raise CameraError("JPEG encoding failed")
-    return cv2.imdecode(buf, cv2.IMREAD_COLOR)
+    return decoded
 
 
 def lab_source(

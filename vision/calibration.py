@@ -128,8 +128,8 @@ class Intrinsics:
             fs.release()
         try:
             return cls(
-                values["camera_matrix"],
-                values["distortion_coefficients"],
+                np.asarray(values["camera_matrix"], dtype=np.float64),
+                np.asarray(values["distortion_coefficients"], dtype=np.float64),
                 int(values["image_width"]),
                 int(values["image_height"]),
             )
@@ -281,10 +281,13 @@ class CharucoCalibrator:
         n = 0 if ids is None else len(ids)
         if n < self.min_corners:
             return ViewVerdict(False, n, f"only {n} board corners (need {self.min_corners})")
-        view = dict(zip(ids.reshape(-1).tolist(), corners.reshape(-1, 2), strict=True))
+        view = {
+            int(i): np.asarray(c)
+            for i, c in zip(ids.reshape(-1), corners.reshape(-1, 2), strict=True)
+        }
         if self._is_duplicate(view):
             return ViewVerdict(False, n, "too close to an earlier view; move the board")
-        obj, img = self._board.matchImagePoints(corners, ids)
+        obj, img = self._board.matchImagePoints(corners, ids)  # type: ignore[call-overload]
         self._object_points.append(obj.astype(np.float32))
         self._image_points.append(img.astype(np.float32))
         self._views.append(view)
@@ -312,7 +315,7 @@ class CharucoCalibrator:
                 f"{self.min_coverage:.0%}); show it near the corners and edges too"
             )
         flags = cv2.CALIB_FIX_K3 if self.fix_k3 else 0
-        rms, k, d, _, _, _, _, per_view = cv2.calibrateCameraExtended(
+        rms, k, d, _, _, _, _, per_view = cv2.calibrateCameraExtended(  # type: ignore[call-overload]
             self._object_points, self._image_points, self._size, None, None, flags=flags
         )
         intrinsics = Intrinsics(k, d.reshape(1, -1)[:, :5], *self._size)
@@ -403,12 +406,16 @@ def fit_floor_mapping(
         raise CalibrationError("without intrinsics the image size is needed")
     while True:
         h, per_marker = _fit_homography(ideal, pairs, known)
-        camera = intrinsics or assumed_pinhole(h, image_size)
+        if intrinsics is not None:
+            camera = intrinsics
+        else:
+            assert image_size is not None  # checked above
+            camera = assumed_pinhole(h, image_size)
         floor = {i: np.column_stack([known[i][pairs[i]], np.zeros(4)]) for i in sorted(pairs)}
         rvec, tvec = _camera_pose(floor, found, camera)
         if intrinsics is not None:  # a full pose also catches a marker moved as a whole
             per_marker = _reprojection(floor, found, camera, rvec, tvec)
-        worst = max(per_marker, key=per_marker.get)
+        worst = max(per_marker, key=per_marker.__getitem__)
         if per_marker[worst] <= max_rms_px:
             break
         if len(pairs) <= 3:

@@ -67,10 +67,11 @@ class HttpCamera(FrameSource):
         kind = response.headers.get_content_type()
         if kind.startswith("multipart/"):
             self.kind = "stream"
-            self._thread = threading.Thread(
+            thread = threading.Thread(
                 target=self._pump, args=(response,), name=f"camera:{url}", daemon=True
             )
-            self._thread.start()
+            self._thread: threading.Thread | None = thread
+            thread.start()
         elif kind.startswith("image/"):
             self.kind = "snapshot"
             self._thread = None

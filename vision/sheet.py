@@ -43,6 +43,10 @@ class SheetMarker:
     forward_arrow: bool = False
 
 
+Font = ImageFont.ImageFont | ImageFont.FreeTypeFont
+"""Pillow's scalable font, or its bitmap one without FreeType."""
+
+
 def sheet_markers(layout: MarkerLayout) -> list[SheetMarker]:
     """What goes on the sheet: the four corner markers, the robot marker, the target marker."""
     corners = [
@@ -80,7 +84,8 @@ def render_sheet(layout: MarkerLayout | None = None, dpi: int = 300) -> list[Ima
         raise ValueError(f"dpi must be between 72 and 2400, got {dpi}")
     px = dpi / MM_PER_INCH
     font = _font(round(FONT_MM * px))
-    pages = [[]]  # per page: (marker, x_mm, y_mm) of each item's top-left
+    # per page: (marker, x_mm, y_mm) of each item's top-left
+    pages: list[list[tuple[SheetMarker, float, float]]] = [[]]
     x, y, row_h = MARGIN_MM, MARGIN_MM + HEADER_MM, 0.0
     right, bottom = A4_MM[0] - MARGIN_MM, A4_MM[1] - MARGIN_MM - FOOTER_MM
     for item in sheet_markers(layout):
@@ -203,7 +208,7 @@ def _draw_item(
     x_mm: float,
     y_mm: float,
     px: float,
-    font: ImageFont.ImageFont,
+    font: Font,
 ) -> None:
     """A card (cut line, quiet zone, marker) with its label below; the robot's card has the
     forward arrow in a strip inside its cut line, above the quiet zone."""
@@ -228,7 +233,7 @@ def _draw_item(
 
 
 def _draw_scale_bar(
-    draw: ImageDraw.ImageDraw, px: float, font: ImageFont.ImageFont, page_h_mm: float = A4_MM[1]
+    draw: ImageDraw.ImageDraw, px: float, font: Font, page_h_mm: float = A4_MM[1]
 ) -> None:
     """A 100 mm bar with 10 mm ticks at the foot of the page."""
     x0 = round(MARGIN_MM * px)
@@ -244,7 +249,7 @@ def _draw_scale_bar(
     draw.text((x0, y + bar_h + round(1.5 * px)), note, fill=0, font=font)
 
 
-def _font(size_px: int) -> ImageFont.ImageFont:
+def _font(size_px: int) -> Font:
     try:
         return ImageFont.load_default(size=size_px)
     except (TypeError, OSError):  # Pillow without FreeType: the small bitmap font

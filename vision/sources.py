@@ -59,7 +59,7 @@ class VideoCaptureSource(FrameSource):
         self.max_failures = max_failures
         self.frame_timeout_s = frame_timeout_s
         with _quiet_opencv():
-            self._cap = cv2.VideoCapture(spec)
+            self._cap: cv2.VideoCapture | None = cv2.VideoCapture(spec)
         if not self._cap.isOpened():
             url = "://" in str(spec)
             hint = ": nothing answers there, or it is not a video stream" if url else ""
@@ -81,11 +81,13 @@ class VideoCaptureSource(FrameSource):
 
     def _read_file(self) -> Frame:
         index = self._index
-        ok, image = self._cap.read()
+        cap = self._cap
+        assert cap is not None  # read() checks
+        ok, image = cap.read()
         if not ok or image is None or image.size == 0:
             raise EndOfStream(f"video {self.spec!r} ended after {index} frames")
         self._index += 1
-        return Frame(image=image, t_s=self._cap.get(cv2.CAP_PROP_POS_MSEC) / 1000.0, index=index)
+        return Frame(image=image, t_s=cap.get(cv2.CAP_PROP_POS_MSEC) / 1000.0, index=index)
 
     def _read_live(self, grabber: _Grabber) -> Frame:
         got = grabber.newest(self.frame_timeout_s)
@@ -146,10 +148,11 @@ class _Grabber:
         """The newest frame not handed out yet, waiting up to ``timeout_s``; None if none came."""
         with self._cond:
             self._cond.wait_for(lambda: self._fresh() or self.dead, timeout_s)
-            if not self._fresh():
+            frame = self._frame
+            if frame is None or not self._fresh():
                 return None
-            self._taken = self._frame[2]
-            return self._frame
+            self._taken = frame[2]
+            return frame
 
     def _fresh(self) -> bool:
         return self._frame is not None and self._frame[2] > self._taken

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import cv2
@@ -268,8 +269,8 @@ class Tracker:
             found = _detections(corners, ids, (x0, y0), False)
             all_corners.extend(found.corners)
             all_ids.extend(found.ids)
-        ids, corners = _dedupe(all_ids, all_corners)
-        return Detections(ids, corners, tuple(rois), False)
+        kept_ids, kept_corners = _dedupe(all_ids, all_corners)
+        return Detections(kept_ids, kept_corners, tuple(rois), False)
 
     def _rois(self, shape: tuple[int, ...]) -> list[tuple[int, Roi]]:
         """(marker id, region) to search: the robot (where its motion takes it), the target, and
@@ -358,7 +359,7 @@ def _detector_params() -> cv2.aruco.DetectorParameters:
 
 
 def _detections(
-    corners: tuple[np.ndarray, ...], ids: np.ndarray | None, offset: tuple[int, int], full: bool
+    corners: Sequence[np.ndarray], ids: np.ndarray | None, offset: tuple[int, int], full: bool
 ) -> Detections:
     """OpenCV's detections of an image region at ``offset`` in whole-frame pixels."""
     if ids is None or len(ids) == 0:

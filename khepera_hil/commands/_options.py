@@ -70,20 +70,20 @@ def add_frame_args(parser: argparse.ArgumentParser | argparse._ArgumentGroup) ->
     )
 
 
-def frame_settings(args: argparse.Namespace) -> dict[str, object]:
-    """The RecorderConfig fields the options of :func:`add_frame_args` ask for."""
+def frame_config(args: argparse.Namespace) -> RecorderConfig:
+    """The recorder config the options of :func:`add_frame_args` ask for."""
     width = RecorderConfig().frame_width_px if args.record_frames == "thin" else None
-    return {"frames": args.record_frames, "frame_width_px": args.frame_width or width}
+    return RecorderConfig(frames=args.record_frames, frame_width_px=args.frame_width or width)
 
 
 def recorder_config(args: argparse.Namespace) -> RecorderConfig:
     """The recorder config the options of :func:`add_recording_args` ask for."""
-    return RecorderConfig(
+    return replace(
+        frame_config(args),
         record=not args.no_record,
         path=args.rrd,
         spawn=args.spawn,
         connect=args.connect,
-        **frame_settings(args),
     )
 
 

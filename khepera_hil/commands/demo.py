@@ -9,8 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from khepera_hil.commands._argtypes import positive_int, seed_value
-from khepera_hil.commands._options import add_frame_args, frame_settings
-from khepera_hil.config import RecorderConfig
+from khepera_hil.commands._options import add_frame_args, frame_config
 
 DEMO_EXAMPLES = 1000
 DEMO_PAIRS = 5
@@ -74,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
         transport="pty",
         workers=1,
         record_dir=recordings,
-        recording=RecorderConfig(**frame_settings(args)),
+        recording=frame_config(args),
     )
     progress = Progress("demo").note
     t0 = time.perf_counter()

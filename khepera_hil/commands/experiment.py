@@ -11,8 +11,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from khepera_hil.commands._argtypes import pixel_size, positive_float, positive_int, seed_value
-from khepera_hil.commands._options import add_frame_args, frame_settings
-from khepera_hil.config import RecorderConfig
+from khepera_hil.commands._options import add_frame_args, frame_config
 
 if TYPE_CHECKING:
     from khepera_hil.experiments import Fig6Result, Fig7Result
@@ -129,7 +128,7 @@ def run(args: argparse.Namespace) -> int:
         camera_px=args.camera_size,
         workers=args.workers or ex.default_workers(),
         record_dir=record_dir,
-        recording=RecorderConfig(**frame_settings(args)),
+        recording=frame_config(args),
         hil=args.hil,
         realism=args.realism,
         time_scale=args.time_scale,

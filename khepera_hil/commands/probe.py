@@ -57,8 +57,10 @@ def run(args: argparse.Namespace) -> int:
     with Khepera(args.port, baudrate=args.baud) as robot:
         if args.watch:
             return _watch(robot, args)
+        versions = robot.versions_info
+        assert versions is not None  # connecting identified the robot
         report = {
-            "version": {"bios": robot.versions_info.bios, "protocol": robot.versions_info.protocol},
+            "version": {"bios": versions.bios, "protocol": versions.protocol},
             **_readings(robot),
         }
     if args.json:

@@ -315,8 +315,8 @@ class Recorder(RunLog):
         if image is not None and (image.ndim not in (2, 3) or image.size == 0):
             image = None
         width = self.config.frame_width_px
-        wide = image is not None and width and image.shape[1] > width
-        scale = width / image.shape[1] if wide else 1.0
+        wide = image is not None and width is not None and image.shape[1] > width
+        scale = width / image.shape[1] if image is not None and width and wide else 1.0
         with self._lock:
             stamp = self._stamp()
             ok = observation.ok

@@ -25,6 +25,7 @@ class Serial(SerialBase):
     """A pyserial port whose far end is a registered :class:`~sim.link.DeviceLink`."""
 
     BAUDRATES = BAUD_RATES
+    is_open: bool
 
     def __init__(self, *args, **kwargs) -> None:
         self._link: DeviceLink | None = None
@@ -80,6 +81,7 @@ class Serial(SerialBase):
     def write(self, data) -> int:
         with self._cond:
             self._check_open()
+            assert self._link is not None  # open
             data = bytes(data)
             now = time.monotonic()
             for chunk in self._link.receive(data):
