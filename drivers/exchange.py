@@ -13,8 +13,9 @@ Over a line that keeps bytes in order (every serial line does), this is what pro
   sent; their replies, in order, must be the last lines received. Everything before them is
   thrown away. If that fails twice, :class:`~drivers.errors.OutOfStep` is raised.
 
-What cannot be told apart is a copy of *two* consecutive replies (a command's and its check's)
-arriving exactly an even number of commands later; no protocol without sequence numbers can.
+What cannot be told apart is two stray lines in flight at once that together look like the
+command's reply and its check's (two copies of earlier replies, side by side, the second of the
+check's letter); no protocol without sequence numbers can tell those from the real pair.
 """
 
 from __future__ import annotations

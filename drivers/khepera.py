@@ -343,8 +343,8 @@ class Khepera:
         self, line: bytes, letter: str, attempts: int, repeatable: bool = True, urgent: bool = False
     ) -> protocol.Values:
         """Up to ``attempts`` checked attempts, each on a line proven in step first (an
-        ``urgent`` command, the stop, goes out at once, its check first so that it is the last
-        thing the robot hears, and is proven by the check alone)."""
+        ``urgent`` command, the stop, goes out with its check first so that it is the last thing
+        the robot hears, and also at once, before a resync's probes)."""
         if not self.is_open:
             self.open()
         self._count("transactions")
@@ -354,8 +354,8 @@ class Khepera:
             if failure is not None:
                 self._count("retries")
             try:
-                if not (urgent or self._exchange().in_step):
-                    self._resync(command, attempt, repeatable)
+                if not self._exchange().in_step:
+                    self._resync_for(line, urgent, command, attempt, repeatable)
                 values, reply = self._exchange().attempt(line, letter, check_first=urgent)
             except AttemptFailed as f:
                 failure = f
@@ -389,6 +389,21 @@ class Khepera:
         if not repeatable:
             tries += " (not repeated: it may or may not have been executed)"
         return failure.kind(f"{command}: {failure} {tries}", failure.raw, command)
+
+    def _resync_for(
+        self, line: bytes, urgent: bool, command: str, attempt: int, repeatable: bool
+    ) -> None:
+        """Resync before ``line``; an ``urgent`` line (the stop) is put on the wire at once,
+        before the probes, and again if the resync fails, so the robot hears it last."""
+        if not urgent:
+            self._resync(command, attempt, repeatable)
+            return
+        self._exchange().reader.write(line)
+        try:
+            self._resync(command, attempt, repeatable)
+        except KheperaError:
+            self._exchange().reader.write(line)
+            raise
 
     def _resync(self, command: str, attempt: int, repeatable: bool) -> None:
         """Drain and probe until the line is proven in step; if it cannot be, the command fails

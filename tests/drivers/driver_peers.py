@@ -79,6 +79,20 @@ class CannedRobot:
         return protocol.encode_reply(letter, *values)
 
 
+class Script:
+    """A responder that answers the n-th command line with the n-th scripted reply per letter."""
+
+    def __init__(self, base=None, **by_letter) -> None:
+        self.base = base or CannedRobot()
+        self.by_letter = {k: list(v) for k, v in by_letter.items()}
+
+    def __call__(self, line: bytes):
+        queue = self.by_letter.get(line[:1].decode())
+        if queue:
+            return queue.pop(0)
+        return self.base(line)
+
+
 CHECKS = ("E", "I,0", "B")
 """The check commands the driver sends with every command (see drivers.exchange)."""
 

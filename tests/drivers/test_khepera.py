@@ -9,7 +9,7 @@ import time
 
 import pytest
 import serial
-from driver_peers import CannedRobot, PtyPeer, ScriptedPort, commands_of
+from driver_peers import CannedRobot, PtyPeer, Script, ScriptedPort, commands_of
 
 from drivers import protocol
 from drivers.errors import (
@@ -37,20 +37,6 @@ def over_pty(path: str, **kw) -> Khepera:
     """``fast`` on a pty peer where no timeout is meant: a loaded machine can delay the peer's
     thread past ``FAST``'s margin, and a generous one costs nothing when the reply comes."""
     return fast(path, **{"timeout_margin_s": 1.0, **kw})
-
-
-class Script:
-    """A responder that answers the n-th command line with the n-th scripted reply per letter."""
-
-    def __init__(self, base=None, **by_letter) -> None:
-        self.base = base or CannedRobot()
-        self.by_letter = {k: list(v) for k, v in by_letter.items()}
-
-    def __call__(self, line: bytes):
-        queue = self.by_letter.get(line[:1].decode())
-        if queue:
-            return queue.pop(0)
-        return self.base(line)
 
 
 @pytest.fixture
@@ -210,12 +196,15 @@ def test_connect_without_a_robot_explains_the_baud_rate(peer):
         pass
 
 
-def test_a_failed_connect_sends_one_stop_and_logs_no_error(peer, caplog):
+def test_a_failed_connect_stops_last_and_logs_no_error(peer, caplog):
     peer.respond = lambda line: b""
     with pytest.raises(ReplyTimeout, match="after 1 attempt"), fast(peer.path, retries=2):
         pass
-    assert peer.commands.count("D,0,0") == 1 and peer.commands[-1] == "D,0,0"
-    assert commands_of(peer.commands)[0] == "B"  # then two probes (B,E and E,B) and the stop
+    deadline = time.monotonic() + 5.0
+    while peer.commands[-1:] != ["D,0,0"] and time.monotonic() < deadline:
+        time.sleep(0.005)  # the last stop is written without waiting for a reply
+    assert peer.commands[-1] == "D,0,0"
+    assert peer.commands[:2] in (["B", "E"], ["B", "I,0"])  # then probes, and the stops
     assert not [r for r in caplog.records if r.levelno >= logging.ERROR]
 
 

@@ -1,0 +1,121 @@
+"""Proving a reply answers the command just sent: the check command, the resync probe, and a
+hostile robot whose replies are tagged with the command they answer."""
+
+from __future__ import annotations
+
+import random
+import time
+
+import pytest
+from driver_peers import CannedRobot, Script, ScriptedPort
+from hostile_device import HostileDevice, Hostility
+
+from drivers import exchange
+from drivers.errors import KheperaError, OutOfStep, ReplyTimeout
+from drivers.khepera import Khepera
+from sim.emulator import Emulator
+from sim.faults import FaultConfig
+
+FAST = {"baudrate": 115200, "timeout_margin_s": 0.03, "firmware_latency_s": 0.0, "quiet_s": 0.02}
+
+
+def test_every_command_goes_out_with_a_check_of_another_letter():
+    port = ScriptedPort(CannedRobot())
+    k = Khepera(port, **FAST, stop_on_exit=False)
+    k.read_speed()
+    k.read_speed()
+    k.read_position()
+    sent = [line.decode() for line in port.lines]
+    assert sent[0::2] == ["E", "E", "H"]
+    assert sent[1] != sent[3] and {sent[1], sent[3]} <= {"I,0", "B"}  # alternating, never E
+    assert sent[5] in ("E", "I,0")
+
+
+def test_a_stop_goes_out_last_with_its_check_before_it():
+    port = ScriptedPort(CannedRobot())
+    k = Khepera(port, **FAST, stop_on_exit=False)
+    k.stop()
+    assert [line.decode() for line in port.lines] in (["E", "D,0,0"], ["I,0", "D,0,0"])
+
+
+def _tagged(k: Khepera, robot: HostileDevice, rng: random.Random) -> tuple[bool, bool]:
+    """One random read; (answered, stale): stale when the value answers no command sent in it."""
+    letter, call = rng.choice([("H", lambda: k.read_position()[0]), ("O", k.read_ambient)])
+    before = len(robot.tags.get(letter, []))
+    try:
+        value = call()
+    except KheperaError:
+        return False, False
+    tag = value if letter == "H" else value[0]
+    sent = robot.tags[letter][before:]
+    mod = 30000 if letter == "H" else 1024
+    return True, tag not in [n % mod for n in sent]
+
+
+def _hostile_run(calls: int, seed: int) -> tuple[int, int, Khepera]:
+    hostility = Hostility(late=0.004, duplicate=0.02, silent=0.004, garbage=0.004, seed=seed)
+    rng = random.Random(seed)
+    answered = stale = 0
+    with HostileDevice(hostility) as robot, Khepera(robot.path, **FAST, retries=5) as k:
+        for _ in range(calls):
+            ok, wrong = _tagged(k, robot, rng)
+            answered += ok
+            stale += wrong
+            if rng.random() < 0.1:
+                time.sleep(rng.uniform(0, 0.01))  # random gaps between calls
+    return answered, stale, k
+
+
+def test_a_hostile_robot_never_gets_a_stale_value_through():
+    calls = 1200
+    answered, stale, k = _hostile_run(calls, seed=3)
+    assert stale == 0
+    assert answered > 0.95 * calls and k.stats.retries > 10  # faults happened and were survived
+
+
+def test_the_hostile_robot_catches_a_driver_that_takes_the_first_line(monkeypatch):
+    def first_line(self, line: bytes, letter: str, *, check_first: bool = False):
+        self.discard_waiting()
+        self.reader.write(line)
+        raw, text = self._first_reply(time.monotonic() + self.timing.timeout_s(60))
+        return exchange.decode(raw, text, letter), text
+
+    monkeypatch.setattr(exchange.Exchange, "attempt", first_line)
+    _, stale, _ = _hostile_run(300, seed=3)
+    assert stale > 0
+
+
+def test_a_robot_that_always_answers_late_gets_typed_errors_not_values():
+    hostility = Hostility(late=1.0, late_s=(0.12, 0.12))
+    with HostileDevice(hostility) as robot:
+        k = Khepera(robot.path, **FAST)
+        k.open()
+        for _ in range(3):
+            with pytest.raises((ReplyTimeout, OutOfStep)):
+                k.read_position()
+        with pytest.raises(KheperaError, match="D,0,0"):
+            k.close()  # the stop went out, but its acknowledgement cannot be proven
+    assert robot.lines[-1] == b"D,0,0"  # the stop was the last command the robot heard
+
+
+def test_set_counters_then_read_never_gives_the_old_value():
+    emu = Emulator(transport="inprocess", faults=FaultConfig(late=0.1, late_s=0.05, seed=1))
+    wrong = answered = 0
+    with emu, Khepera(emu.port, **FAST, retries=5) as k:
+        for i in range(50):
+            try:
+                k.set_counters(1000 + i, 1000 + i)
+                got = k.read_position()
+            except KheperaError:
+                continue
+            answered += 1
+            wrong += got != (1000 + i, 1000 + i)
+    assert wrong == 0 and answered > 40 and emu.faults.counts["late"] > 5
+
+
+def test_a_resync_throws_away_everything_before_the_probes_replies():
+    junk = b"h,1,1\r\nk,0,0,0,0,0,0\r\n"
+    script = Script(H=[b"", b"h,2,2\r\n"], B=[junk + b"b,5.02,5.01\r\n"])
+    k = Khepera(ScriptedPort(script), **FAST, stop_on_exit=False)
+    assert k.read_position() == (2, 2)
+    assert k.stats.discarded_lines >= 2 and k.stats.retries == 1
