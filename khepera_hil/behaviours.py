@@ -81,6 +81,8 @@ class FollowStep:
     avoiding: bool
     sent: WheelSpeeds
     winner: int | None
+    brightest: int = DARK_LEVEL
+    """The step's lowest ambient reading (lower = brighter)."""
 
 
 class FollowReason(StrEnum):
@@ -103,17 +105,24 @@ class FollowResult:
     detail: str = ""
     records: list[FollowStep] = field(default_factory=list)
 
+    @property
+    def brightest(self) -> FollowStep | None:
+        """The step with the brightest reading (the lowest ambient value), None before any."""
+        return min(self.records, key=lambda r: r.brightest, default=None)
+
 
 def follow_light(
     robot: Robot,
     steering: Steering,
     config: FollowConfig | None = None,
     on_step: Callable[[int], bool] | None = None,
+    on_record: Callable[[FollowStep], None] | None = None,
 ) -> FollowResult:
     """Follow the brightest light until the duration or step budget ends, or ``on_step`` says so.
 
     ``on_step(step)`` is called before each step; returning True stops (experiments use it to
-    score with the world's ground truth). The robot ends stopped.
+    score with the world's ground truth). ``on_record`` sees each step's record once it has run
+    (progress). The robot ends stopped.
     """
     c = config or FollowConfig()
     result = FollowResult(FollowReason.DURATION)
@@ -133,6 +142,8 @@ def follow_light(
             if c.observe:
                 _look(robot)
             result.records.append(_one_step(robot, steering, c, step, result))
+            if on_record is not None:
+                on_record(result.records[-1])
             step += 1
     except LinkError as e:
         result.reason, result.detail = FollowReason.LINK_ERROR, str(e)
@@ -167,4 +178,6 @@ def _one_step(
     sent = robot.set_speeds(decision.left, decision.right)
     steering.record_decision(robot.recorder, decision)
     robot.clock.sleep(c.dt_s)
-    return FollowStep(step, robot.clock.now(), bearing, away is not None, sent, decision.winner)
+    return FollowStep(
+        step, robot.clock.now(), bearing, away is not None, sent, decision.winner, min(ambient)
+    )

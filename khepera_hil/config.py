@@ -24,12 +24,13 @@ class RobotConfig:
 
     Hardware: ``port`` is a serial port or pyserial URL, ``pulse_mm`` the odometry's wheel
     travel per pulse (by calibration; nominally 0.08 mm), ``camera`` a device index, video file,
-    stream URL or image folder, ``intrinsics`` the camera's calibration file. Both: ``layout``
-    a marker layout JSON and ``arena_mm`` the floor size (the layout's when None). Emulator:
-    ``world`` a world TOML file or a ``WorldConfig`` (None: the default world), ``seed``,
-    ``realism`` ("none": ideal, "lab": as imperfect as a lab; None: the world's ``[realism]``
-    table, else none), ``camera_px`` the
-    synthetic camera's size and ``transport`` "pty" (a real serial line) or "inprocess".
+    stream URL or image folder (None: a robot without a camera, whose ``observe`` raises
+    :class:`~khepera_hil.robot.CameraError`), ``intrinsics`` the camera's calibration file.
+    Both: ``layout`` a marker layout JSON and ``arena_mm`` the floor size (the layout's when
+    None). Emulator: ``world`` a world TOML file or a ``WorldConfig`` (None: the default
+    world), ``seed``, ``realism`` ("none": ideal, "lab": as imperfect as a lab; None: the
+    world's ``[realism]`` table, else none), ``camera_px`` the synthetic camera's size and
+    ``transport`` "pty" (a real serial line) or "inprocess".
     """
 
     port: str | None = None
@@ -53,8 +54,6 @@ class RobotConfig:
             raise ValueError("say which robot: a port and a camera, or the emulator")
         if self.port and self.realism:
             raise ValueError("realism is for the emulator; a real robot brings its own")
-        if self.port and not self.camera:
-            raise ValueError("a real robot needs a camera source (the overhead camera)")
         if self.transport not in ("pty", "inprocess"):
             raise ValueError(f"transport must be pty or inprocess, got {self.transport!r}")
 

@@ -138,16 +138,16 @@ def _emulated(config: RobotConfig, recorder: RunLog) -> EmulatedRig:
 def _hardware(config: RobotConfig, recorder: RunLog) -> Rig:
     from drivers.khepera import Khepera
     from vision.calibration import Intrinsics
-    from vision.sources import open_source
+    from vision.sources import NoCamera, open_source
     from vision.tracker import Tracker
 
-    assert config.port is not None and config.camera is not None  # RobotConfig checks both
+    assert config.port is not None  # RobotConfig checks it
     clock = WallClock()
     intrinsics = Intrinsics.load(config.intrinsics) if config.intrinsics else None
     driver = Khepera(config.port, baudrate=config.baud, clock=clock, pulse_mm=config.pulse_mm)
     with _closing_on_error(driver.close):
         driver.connect()
-        camera = open_source(config.camera, clock=clock)
+        camera = NoCamera() if config.camera is None else open_source(config.camera, clock=clock)
         with _closing_on_error(camera.close):
             layout = marker_layout(config)
             recorder.log_arena(layout.arena_w_mm, layout.arena_h_mm, [], [])

@@ -300,6 +300,8 @@ class StepRecord:
     sent: WheelSpeeds
     predicted: tuple[float, float]
     adapting: bool
+    goal: Point | None = None
+    """The target driven to at this step (the marker's mean sighting with --target-marker)."""
 
 
 @dataclass
@@ -561,6 +563,7 @@ class _GotoLoop:
             self.sent,
             predicted,
             adapting,
+            goal,
         )
         self.result.records.append(record)
         if self.on_step is not None:

@@ -29,6 +29,17 @@ class EndOfStream(CameraError):
     """A video file or an image list has no more frames."""
 
 
+class NoCamera(FrameSource):
+    """The camera of a rig that has none: every read says so (light following and teleop on
+    a robot without an overhead camera)."""
+
+    def read(self) -> Frame:
+        raise CameraError("this robot has no camera (give a camera source to see it)")
+
+    def close(self) -> None:
+        """Nothing to release."""
+
+
 class VideoCaptureSource(FrameSource):
     """An OpenCV ``VideoCapture``: a device index, a video file or a stream URL.
 

@@ -20,7 +20,7 @@ from khepera_hil.lab import FIELDS, LAB_FILE, LabError, Setting, find_lab, resol
 if TYPE_CHECKING:
     from khepera_hil.control import AnalyticSteering, EkmSteering
     from khepera_hil.rig import Rig
-    from khepera_hil.robot import Point
+    from khepera_hil.robot import Observation, Point, Robot
     from vision.markers import MarkerLayout
 
 DEFAULT_WORLD = "default"
@@ -246,8 +246,11 @@ def robot_description(args: argparse.Namespace) -> dict[str, object]:
     }
 
 
-def check_robot_args(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
-    """Fill options from the lab file; refuse contradictory or missing ones with a usage message."""
+def check_robot_args(
+    parser: argparse.ArgumentParser, args: argparse.Namespace, *, camera: bool = True
+) -> None:
+    """Fill options from the lab file; refuse contradictory or missing ones with a usage message.
+    ``camera=False``: the command also runs a real robot without the overhead camera."""
     apply_lab(parser, args, emulator=bool(args.emulator))
     if args.emulator and args.port:
         parser.error("give either --port (a real robot) or --emulator, not both")
@@ -255,7 +258,7 @@ def check_robot_args(parser: argparse.ArgumentParser, args: argparse.Namespace) 
         parser.error("say which robot: --port PORT --camera SRC, or --emulator [WORLD]")
     if args.port and args.realism:
         parser.error("--realism is for the emulator; a real robot brings its own")
-    if args.port and not args.camera:
+    if camera and args.port and not args.camera:
         parser.error("--port needs --camera SRC (the overhead camera)")
     try:
         config = robot_config(args)
@@ -347,3 +350,13 @@ def steering_from_args(
     if not args.model:
         parser.error("--model is required (or --analytic for the baseline)")
     return EkmSteering(load_steering_map(args.model), tol=tol)
+
+
+def final_observation(robot: Robot, tries: int = 3) -> Observation:
+    """Where the camera sees the robot at the end (a few frames, since one may miss it)."""
+    obs = robot.observe()
+    for _ in range(tries - 1):
+        if obs.ok:
+            break
+        obs = robot.observe()
+    return obs

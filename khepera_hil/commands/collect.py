@@ -66,6 +66,7 @@ def run(args: argparse.Namespace) -> int:
 
     from khepera_hil.collect import CollectConfig, collect
     from khepera_hil.commands._options import check_robot_args, open_robot, robot_description
+    from khepera_hil.commands._report import recording_note
     from khepera_hil.dataset import DatasetWriter, count_examples
     from khepera_hil.progress import Progress
 
@@ -98,7 +99,11 @@ def run(args: argparse.Namespace) -> int:
         with Progress("collected", total=config.n, unit="example") as bar:
             stats = collect(robot, writer, config, progress=_reporting(bar))
     report = _report(out, start + stats.recorded, stats.recorded, stats.discarded, stats.recoveries)
+    report["recording"] = None if robot.recorder.path is None else str(robot.recorder.path)
     print(json.dumps(report) if args.json else _describe(report))
+    note = recording_note(robot.recorder)
+    if note:
+        print(f"collect: {note}", file=sys.stderr)
     return 0
 
 

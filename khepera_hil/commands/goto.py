@@ -4,10 +4,14 @@ from __future__ import annotations
 
 import argparse
 import json
-from typing import Any
+import sys
+from typing import TYPE_CHECKING, Any
 
 from khepera_hil.commands._argtypes import nonnegative_int, positive_float
 from khepera_hil.commands._options import add_robot_args, mode_arg, point_arg
+
+if TYPE_CHECKING:
+    from khepera_hil.control import StepRecord
 
 
 def register(subparsers: Any) -> None:
@@ -79,7 +83,14 @@ def register(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from khepera_hil.commands._options import check_robot_args, open_robot, steering_from_args
+    from khepera_hil.cli import Terminated
+    from khepera_hil.commands._options import (
+        check_robot_args,
+        final_observation,
+        open_robot,
+        steering_from_args,
+    )
+    from khepera_hil.commands._report import record_interruption, recording_note, step_progress
     from khepera_hil.control import GotoConfig, goto
     from khepera_hil.rig import EmulatedRig
 
@@ -97,14 +108,27 @@ def run(args: argparse.Namespace) -> int:
         wall_proximity=args.wall_proximity,
         adapt=args.adapt,
     )
-    with open_robot(args, "goto") as robot:
+    records: list[StepRecord] = []
+    progress = step_progress("goto", args.max_steps)
+
+    def on_step(record: StepRecord) -> None:
+        records.append(record)
+        progress.update(record.step + 1, status=_status(record))
+
+    with open_robot(args, "goto") as robot, progress:
         check_target(args, robot.arena_mm)
         steering.record_map(robot.recorder)
         if args.target is not None and isinstance(robot, EmulatedRig):
             robot.world.target = args.target
-        result = goto(robot, steering, args.target, config)
+        try:
+            result = goto(robot, steering, args.target, config, on_step=on_step)
+        except (KeyboardInterrupt, Terminated) as e:
+            record_interruption(robot.recorder, "goto", _so_far(records), e)
+            _say(recording_note(robot.recorder))
+            raise
         final = final_observation(robot)
         summary = summarise(result, final)
+        summary["recording"] = None if robot.recorder.path is None else str(robot.recorder.path)
         robot.recorder.log_summary(summary)
     if args.adapt and args.save_model and steering.ekm is not None:
         steering.ekm.save(args.save_model)
@@ -112,6 +136,7 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(summary, indent=2))
     else:
         print(describe(summary))
+    _say(recording_note(robot.recorder))
     return 0 if result.arrived else 1
 
 
@@ -124,15 +149,6 @@ def check_target(args: argparse.Namespace, arena_mm: tuple[float, float]) -> Non
             f"--target {t.x_mm:g},{t.y_mm:g} is outside the {w:g}x{h:g} mm arena "
             "(give --arena WxH if yours is another size)"
         )
-
-
-def final_observation(robot, tries: int = 3):
-    """Where the camera sees the robot at the end (a few frames, since one may miss it)."""
-    for _ in range(tries):
-        obs = robot.observe()
-        if obs.ok:
-            return obs
-    return obs
 
 
 def summarise(result, final) -> dict:
@@ -168,3 +184,27 @@ def describe(s: dict) -> str:
     if s["detail"]:
         line += f" ({s['detail']})"
     return line
+
+
+def _status(record: StepRecord) -> str:
+    """A step's progress status: distance to the target and how the pose was known."""
+    mode = (
+        "adapting" if record.adapting else "camera" if record.fix is not None else "dead reckoning"
+    )
+    if record.goal is None:
+        return mode
+    return f"{record.believed.point.distance_to(record.goal):.1f} mm to go, {mode}"
+
+
+def _so_far(records: list) -> dict:
+    """The summary of a run cut short: its steps and the last believed distance to the target."""
+    last = records[-1] if records else None
+    distance = None
+    if last is not None and last.goal is not None:
+        distance = round(last.believed.point.distance_to(last.goal), 2)
+    return {"steps": len(records), "believed_distance_mm": distance}
+
+
+def _say(note: str | None) -> None:
+    if note:
+        print(f"goto: {note}", file=sys.stderr)

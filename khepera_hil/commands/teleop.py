@@ -39,7 +39,7 @@ def run(args: argparse.Namespace) -> int:
     from khepera_hil.commands._options import check_robot_args, open_robot
     from khepera_hil.teleop import TeleopConfig, Terminal, teleop
 
-    check_robot_args(args.parser, args)
+    check_robot_args(args.parser, args, camera=False)
     if args.speed > args.max_speed:
         args.parser.error(f"--speed {args.speed} is above --max-speed {args.max_speed}")
     try:
@@ -54,7 +54,8 @@ def run(args: argparse.Namespace) -> int:
         rate_hz=args.rate,
     )
     with open_robot(args, "teleop") as robot, terminal.active():
-        summary = teleop(robot, terminal.read, terminal.show, config)
+        camera = bool(args.emulator or args.camera)
+        summary = teleop(robot, terminal.read, terminal.show, config, camera=camera)
     obs = summary.last
     where = ""
     if obs is not None and obs.robot is not None:
