@@ -31,8 +31,7 @@ def test_a_config_names_its_arena_and_refuses_contradictions():
         RobotConfig(port="/dev/ttyUSB0", camera="0", emulator=True)
     with pytest.raises(ValueError, match="say which robot"):
         RobotConfig()
-    with pytest.raises(ValueError, match="needs a camera"):
-        RobotConfig(port="/dev/ttyUSB0")
+    assert RobotConfig(port="/dev/ttyUSB0").camera is None  # a robot without a camera
     with pytest.raises(ValueError, match="realism is for the emulator"):
         RobotConfig(port="/dev/ttyUSB0", camera="0", realism="lab")
 

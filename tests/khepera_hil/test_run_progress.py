@@ -106,3 +106,15 @@ def test_follow_light_drives_a_robot_without_a_camera(tmp_path, monkeypatch, cap
     summary = json.loads(capsys.readouterr().out)
     assert summary["steps"] == 3 and summary["lamp_distance_mm"] is None
     assert isinstance(summary["brightest_ambient"], int)
+
+
+def test_a_robot_without_a_camera_says_so_when_asked_to_observe():
+    import pytest
+
+    from khepera_hil import RobotConfig, make_robot
+    from khepera_hil.robot import CameraError
+
+    with Emulator(robot_baud=9600) as emu, make_robot(RobotConfig(port=emu.port)) as robot:
+        assert len(robot.read_ambient()) == 8
+        with pytest.raises(CameraError, match="no camera"):
+            robot.observe()
