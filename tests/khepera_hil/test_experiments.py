@@ -208,7 +208,7 @@ def test_goto_and_follow_light_record_the_map_they_steer_with(fig6, tmp_path, ca
         assert np.allclose(neurons.column("Points2D:positions")[0], fan_in), name
         assert list(neurons.steps) == [0], name
     steps, _ = data.poses("camera")  # light following needs no camera; it is recorded
-    assert list(steps) == [0, 1, 2]
+    assert list(steps) == [0, 1, 2, 2]  # and a last fix, for the final distance to the lamp
 
 
 def test_experiment_command_records_its_runs_and_inspect_reads_one(fig6, tmp_path, capsys):
