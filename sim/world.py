@@ -60,6 +60,7 @@ SENSOR_RIM_ANGLES_RAD: tuple[float, ...] = (
 _SKIN_MM = 1.0  # closer than this to anything, move in short pushed-out steps
 _STEP_MM = 1.0  # travel of the centre per short step
 _RELEASE_MM = 0.25  # a contact ends when the body is this far from everything
+_HELD_MM = 1e-9  # a contact step that moves the centre less than this was held in place
 _IR_INSET_MM = 1.0  # rays start this far inside the rim, so a touching wall is still seen
 _IR_RAY_OFFSETS_RAD = np.radians(np.linspace(-70.0, 70.0, 29))
 _IR_RAY_WEIGHTS = ir_angular_response(_IR_RAY_OFFSETS_RAD)
@@ -359,10 +360,25 @@ class World:
                 self._in_contact = False
             else:
                 h = min(step_s, remaining)
-                self._contact_step(dl * h / dt, dr * h / dt)
+                if not self._contact_step(dl * h / dt, dr * h / dt):
+                    h += self._turn_in_place(dl, dr, dt, remaining - h)
             remaining -= h
 
-    def _contact_step(self, dl: float, dr: float) -> None:
+    def _turn_in_place(self, dl: float, dr: float, dt: float, left_s: float) -> float:
+        """Held against something, the body only turns: turn it until its rim has moved
+        ``_STEP_MM`` (or to the end of the interval, when it does not turn at all) in one step,
+        instead of pushing against the wall 1 mm at a time. The time used."""
+        omega = abs(dr - dl) / self.config.robot.axle_mm / dt
+        limit_rad = _STEP_MM / self.config.robot.body_radius_mm
+        h = left_s if omega * left_s <= limit_rad else limit_rad / omega
+        p = self._pose
+        self._pose = Pose(
+            p.x_mm, p.y_mm, p.theta_rad + (dr - dl) / self.config.robot.axle_mm * h / dt
+        )
+        return h
+
+    def _contact_step(self, dl: float, dr: float) -> bool:
+        """One short step near an obstacle, pushed back out; whether the body moved."""
         before = self._pose
         p = arc_step(before, dl, dr, self.config.robot.axle_mm)
         radius = self.config.robot.body_radius_mm
@@ -378,6 +394,7 @@ class World:
             self._in_contact = True
         elif self.clearance_mm(self._pose.point) > _RELEASE_MM:
             self._in_contact = False
+        return math.hypot(x - before.x_mm, y - before.y_mm) > _HELD_MM
 
     # ---- sensors -----------------------------------------------------------------------------
 

@@ -15,6 +15,7 @@ from typing import Any
 from khepera_hil.robot import SENSOR_MAX, Point, Pose
 from sim.realism import Realism, realism_from_table
 from sim.world_geometry import Box, Circle, Obstacle, Scene, Segment
+from vision.markers import MAX_ARENA_MM
 
 __all__ = [
     "DEFAULT_WORLD",
@@ -33,18 +34,48 @@ SHIPPED_WORLDS = ("default", "open")
 ``open`` (the same arena and lamp, no obstacles)."""
 
 
+MAX_SPEED_NOISE = 1.0
+"""Largest relative sigma of a wheel's ground speed (100 %): beyond it a wheel is not a wheel."""
+
+MAX_WHEEL_FACTOR = 2.0
+"""Largest ground-over-commanded speed of a wheel (a wheel twice the nominal radius)."""
+
+MAX_PULSE_MM = 1.0
+"""Largest wheel travel per encoder pulse (the Khepera's is 0.08 mm)."""
+
+
 def _is_number(v: Any) -> bool:
     return not isinstance(v, bool) and isinstance(v, int | float)
 
 
-def _require(name: str, value: Any, *, positive: bool = False, nonnegative: bool = False) -> float:
+def _require(
+    name: str,
+    value: Any,
+    *,
+    positive: bool = False,
+    nonnegative: bool = False,
+    at_most: float = math.inf,
+) -> float:
     if not _is_number(value) or not math.isfinite(value):
         raise ValueError(f"{name} must be a finite number, got {value!r}")
     if positive and value <= 0:
         raise ValueError(f"{name} must be positive, got {value!r}")
     if nonnegative and value < 0:
         raise ValueError(f"{name} must not be negative, got {value!r}")
+    if value > at_most:
+        raise ValueError(f"{name} must be at most {at_most:g}, got {value!r}")
     return float(value)
+
+
+def _check_inside(obstacle: Obstacle, index: int, w_mm: float, h_mm: float) -> None:
+    """An obstacle must stand on the arena's floor, between its walls."""
+    xs, ys = obstacle.outline().T
+    tol = 1e-6
+    if xs.min() < -tol or ys.min() < -tol or xs.max() > w_mm + tol or ys.max() > h_mm + tol:
+        raise ValueError(
+            f"obstacle #{index + 1} ({obstacle}) reaches outside the arena "
+            f"0..{w_mm:g} x 0..{h_mm:g} mm"
+        )
 
 
 @dataclass(frozen=True)
@@ -68,8 +99,9 @@ class RobotParams:
                 f"wheel_factor needs two numbers (left, right), got {self.wheel_factor}"
             )
         for f in self.wheel_factor:
-            _require("wheel_factor", f, nonnegative=True)
-        _require("speed_noise", self.speed_noise, nonnegative=True)
+            _require("wheel_factor", f, nonnegative=True, at_most=MAX_WHEEL_FACTOR)
+        _require("speed_noise", self.speed_noise, nonnegative=True, at_most=MAX_SPEED_NOISE)
+        _require("pulse_mm", self.pulse_mm, at_most=MAX_PULSE_MM)
 
 
 @dataclass(frozen=True)
@@ -160,11 +192,12 @@ class WorldConfig:
         object.__setattr__(self, "lamps", tuple(self.lamps))
         r = self.robot.body_radius_mm
         for name in ("arena_w_mm", "arena_h_mm"):
-            if _require(name, getattr(self, name), positive=True) <= 2 * r:
+            if _require(name, getattr(self, name), positive=True, at_most=MAX_ARENA_MM) <= 2 * r:
                 raise ValueError(f"{name} must exceed the robot's diameter {2 * r} mm")
-        for o in self.obstacles:
+        for i, o in enumerate(self.obstacles):
             if not isinstance(o, Circle | Box | Segment):
                 raise ValueError(f"obstacles must be Circle, Box or Segment, got {o!r}")
+            _check_inside(o, i, self.arena_w_mm, self.arena_h_mm)
         if not isinstance(self.realism, Realism):
             raise ValueError(f"realism must be a Realism, got {self.realism!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:

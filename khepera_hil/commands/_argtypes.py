@@ -34,6 +34,10 @@ nonnegative_int = ranged(int, lambda v: v >= 0, ">= 0")
 seed_value = ranged(int, lambda v: v >= 0, "a seed >= 0")
 positive_float = ranged(float, lambda v: v > 0, "positive")
 nonnegative_float = ranged(float, lambda v: v >= 0, ">= 0")
+
+MAX_STEP_S = 60.0
+"""Longest control step or example (--dt): a minute of driving crosses the arena many times."""
+step_seconds = ranged(float, lambda v: 0 < v <= MAX_STEP_S, f"in (0, {MAX_STEP_S:g}] s")
 fraction = ranged(float, lambda v: 0.0 <= v < 1.0, "in [0, 1)")
 frame_width = ranged(int, lambda v: v >= 16, "at least 16 pixels")
 

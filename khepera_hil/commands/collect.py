@@ -7,7 +7,7 @@ import json
 import sys
 from typing import Any
 
-from khepera_hil.commands._argtypes import nonnegative_int, positive_float
+from khepera_hil.commands._argtypes import nonnegative_int, positive_float, step_seconds
 from khepera_hil.commands._options import add_robot_args
 
 
@@ -34,9 +34,7 @@ def register(subparsers: Any) -> None:
         metavar="LOW:HIGH",
         help="integer range of each wheel's speed (0:5)",
     )
-    p.add_argument(
-        "--dt", type=positive_float, default=1.0, help="how long each pair runs, s (1.0)"
-    )
+    p.add_argument("--dt", type=step_seconds, default=1.0, help="how long each pair runs, s (1.0)")
     p.add_argument(
         "--margin",
         type=positive_float,
@@ -76,6 +74,7 @@ def run(args: argparse.Namespace) -> int:
         args.parser.error(f"{out} exists; pass --resume to continue it or choose another --out")
     held = count_examples(out) if args.resume else 0
     if args.resume and held >= args.n:
+        DatasetWriter(out, resume=True).close()  # cuts a half-written last line, as a resume does
         print(f"collect: {out} already holds {held} examples", file=sys.stderr)
         if args.json:
             print(json.dumps(_report(out, held, 0, 0, 0)))

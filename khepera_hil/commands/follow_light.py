@@ -9,7 +9,7 @@ import sys
 from dataclasses import replace
 from typing import Any
 
-from khepera_hil.commands._argtypes import nonnegative_int, positive_float
+from khepera_hil.commands._argtypes import nonnegative_int, positive_float, step_seconds
 from khepera_hil.commands._options import add_robot_args, point_arg
 
 
@@ -37,7 +37,7 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument("--duration", type=positive_float, default=None, help="run time, s")
     p.add_argument("--max-steps", type=nonnegative_int, default=None, help="step budget")
-    p.add_argument("--dt", type=positive_float, default=1.0, help="step length, s (1.0)")
+    p.add_argument("--dt", type=step_seconds, default=1.0, help="step length, s (1.0)")
     p.add_argument(
         "--dark",
         type=positive_float,

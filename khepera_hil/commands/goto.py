@@ -7,7 +7,7 @@ import json
 import sys
 from typing import TYPE_CHECKING, Any
 
-from khepera_hil.commands._argtypes import nonnegative_int, positive_float
+from khepera_hil.commands._argtypes import nonnegative_int, positive_float, step_seconds
 from khepera_hil.commands._options import add_robot_args, mode_arg, point_arg
 
 if TYPE_CHECKING:
@@ -58,7 +58,7 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument("--arrival", type=positive_float, default=10.0, help="arrival radius, mm (10)")
     p.add_argument("--max-steps", type=nonnegative_int, default=150, help="step budget (150)")
-    p.add_argument("--dt", type=positive_float, default=1.0, help="step length, s (1.0)")
+    p.add_argument("--dt", type=step_seconds, default=1.0, help="step length, s (1.0)")
     p.add_argument(
         "--tol",
         type=positive_float,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 from typing import Any
 
 
@@ -17,9 +18,23 @@ def register(subparsers: Any) -> None:
         ),
     )
     p.add_argument("model", help="model file written by `khepera-hil train` (.npz)")
-    p.add_argument("--out", required=True, help="image to write (.png)")
+    p.add_argument(
+        "--out", required=True, type=png_out, help="image to write (.png, in an existing folder)"
+    )
     p.add_argument("--title", default=None, help="figure title")
     p.set_defaults(func=run)
+
+
+def png_out(text: str) -> Path:
+    """A .png file name in a folder that exists; a folder or another suffix is refused."""
+    path = Path(text)
+    if path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text} is a folder; give a file name ending in .png")
+    if path.suffix.lower() != ".png":
+        raise argparse.ArgumentTypeError(f"{text} must end in .png")
+    if not path.parent.is_dir():
+        raise argparse.ArgumentTypeError(f"folder {path.parent} does not exist")
+    return path
 
 
 def run(args: argparse.Namespace) -> int:

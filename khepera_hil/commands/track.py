@@ -53,6 +53,7 @@ def register(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from khepera_hil.robot import TrackingStatus
     from vision.calibration import Intrinsics
     from vision.sources import EndOfStream, ImageFolderSource, open_source
     from vision.tracker import Tracker
@@ -67,7 +68,8 @@ def run(args: argparse.Namespace) -> int:
         )
     tracker = Tracker(layout, intrinsics, smoothing=args.smoothing)
     source = ImageFolderSource(args.image) if args.image else open_source(args.camera)
-    count = 0
+    files = isinstance(source, ImageFolderSource)  # a file that cannot be read is an error
+    count, unreadable = 0, []
     with source:
         while args.frames is None or count < args.frames:
             try:
@@ -75,9 +77,16 @@ def run(args: argparse.Namespace) -> int:
             except EndOfStream:
                 break
             count += 1
+            if files and obs.status == TrackingStatus.NO_FRAME:
+                unreadable.append(obs.detail)
             smoothed = tracker.smoothed if args.smoothing > 0 and obs.robot else None
             line = _json_line(obs, smoothed) if args.json else _text_line(obs, smoothed)
             print(line, flush=True)
+    if unreadable:
+        print(
+            f"track: error: {len(unreadable)} of {count} images: {unreadable[0]}", file=sys.stderr
+        )
+        return 1
     return 0
 
 

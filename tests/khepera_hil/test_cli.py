@@ -100,10 +100,14 @@ def test_sigterm_on_an_emulator_run_stops_the_motors_and_ends_the_recording(tmp_
         (["goto", "--emulator", "--target", "1,2", "--seed", "-1"], "must be a seed >= 0"),
         (["collect", "--emulator", "--out", "x.csv", "--dt", "inf"], "'inf' is not a finite"),
         (["collect", "--emulator", "--out", "x.csv", "--dt", "nan"], "'nan' is not a finite"),
+        (["collect", "--emulator", "--out", "x.csv", "--dt", "100000"], "in (0, 60] s"),
         (["follow-light", "--emulator", "--duration", "inf"], "'inf' is not a finite"),
         (["train", "d.csv", "--out", "m.npz", "--seed", "-1"], "must be a seed >= 0"),
         (["experiment", "fig6", "--out", "x", "--seed", "-2"], "must be a seed >= 0"),
         (["goto", "--port", "p", "--camera", "0", "--target", "1,2", "--baud", "1234"], "1234"),
+        (["plot-model", "m.npz", "--out", "."], ". is a folder; give a file name ending in .png"),
+        (["plot-model", "m.npz", "--out", "fig.jpg"], "fig.jpg must end in .png"),
+        (["plot-model", "m.npz", "--out", "no-such-folder/f.png"], "folder no-such-folder does"),
     ],
 )
 def test_a_bad_option_value_is_a_one_line_usage_error(argv, message, capsys, tmp_path):

@@ -6,11 +6,13 @@ import csv
 
 import numpy as np
 import pytest
+from command_runner import run_command
 from kinematic_robot import KinematicRobot
 
 from khepera_hil.collect import CollectConfig, CollectError, collect, parse_speeds
+from khepera_hil.commands import collect as collect_command
 from khepera_hil.control import AnalyticSteering
-from khepera_hil.dataset import DatasetWriter, read_examples
+from khepera_hil.dataset import DatasetWriter, Example, read_examples
 from khepera_hil.robot import LinkError, Pose, WheelSpeeds
 
 
@@ -133,3 +135,17 @@ def test_under_lab_realism_each_example_is_the_true_displacement(tmp_path):
     # two frames' tracking error at 800x450 through JPEG (heading sigma ~6 mrad a frame)
     assert np.median(theta_err) < 0.012 and theta_err.max() < 0.04
     assert np.median(delta_err) < 0.2 and delta_err.max() < 0.5
+
+
+def test_resume_of_a_complete_file_cuts_its_half_written_last_line(tmp_path, capsys):
+    path = tmp_path / "data.csv"
+    with DatasetWriter(path) as writer:
+        for i in range(3):
+            writer.write(Example(1.0, 2.0, 0.1, 12.0, 1.0, i, i + 1, 0, 0, 0, 0, 0, 0.1))
+    with open(path, "a") as f:
+        f.write("1.0,2.0,0.")  # killed in the middle of a row
+    argv = ["collect", "--emulator", "--n", "3", "--out", str(path), "--resume", "--no-record"]
+    assert run_command(collect_command, argv) == 0
+    assert "already holds 3 examples" in capsys.readouterr().err
+    assert path.read_text().endswith("\n")
+    assert len(read_examples(path)[0]) == 3  # train reads it

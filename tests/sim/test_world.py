@@ -498,3 +498,38 @@ def test_sensors_read_the_new_place_right_after_a_teleport():
     assert max(world.proximity()) < 100  # the middle of an empty arena
     world.set_pose(Pose(30.0, 375.0, math.pi))  # facing the left wall, 2.5 mm from it
     assert max(world.proximity()) > 900
+
+
+def _counting_contact_steps(world: World, monkeypatch) -> list[int]:
+    calls = [0]
+    step = world._contact_step
+
+    def counted(dl: float, dr: float) -> bool:
+        calls[0] += 1
+        return step(dl, dr)
+
+    monkeypatch.setattr(world, "_contact_step", counted)
+    return calls
+
+
+def test_pushing_into_a_wall_for_a_day_costs_a_few_steps_not_one_per_mm(monkeypatch):
+    world, clock = make()
+    steps = _counting_contact_steps(world, monkeypatch)
+    world.set_speed(127, 127)
+    clock.sleep(86400.0)  # 88 km of wheel travel against the right wall
+    assert world.pose().x_mm == pytest.approx(1000 - R, abs=1e-6)
+    assert world.pose().theta_rad == 0.0 and world.in_contact and world.collisions == 1
+    assert world.counters() == (127 * 100 * 86400,) * 2
+    assert steps[0] < 100
+
+
+def test_held_in_a_corner_the_body_turns_in_place_in_few_steps(monkeypatch):
+    world, clock = make()
+    world.set_pose(Pose(1000 - R, 750 - R, math.radians(45)))  # wedged into the upper right
+    steps = _counting_contact_steps(world, monkeypatch)
+    world.set_speed(60, 59)  # pushing on, turning slowly to the right
+    clock.sleep(2.0)
+    p = world.pose()
+    assert world.clearance_mm(p.point) >= -1e-6  # never into the walls
+    assert p.theta_rad < math.radians(45) and world.in_contact
+    assert steps[0] < 200  # against 960 one-millimetre pushes

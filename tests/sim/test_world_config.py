@@ -101,6 +101,18 @@ ambient_background = 0.0
         ("[sensors]\nrefresh_s = 0", ["refresh_s"]),
         ("arena = 3", ["arena", "table"]),
         ("[arena\n", ["TOML"]),
+        ("[robot]\nspeed_noise = 1e9", ["speed_noise", "at most 1"]),
+        ("[robot]\nwheel_factor = [1.0, 100.0]", ["wheel_factor", "at most 2"]),
+        ("[robot]\npulse_mm = 50", ["pulse_mm", "at most 1"]),
+        ("[arena]\nwidth_mm = 1e9", ["arena_w_mm", "at most 10000"]),
+        (
+            "[[obstacles]]\ntype = 'circle'\nx_mm = 990\ny_mm = 100\nr_mm = 20",
+            ["obstacle #1", "outside the arena 0..1000 x 0..750 mm"],
+        ),
+        (
+            "[[obstacles]]\ntype = 'segment'\nx0_mm = 100\ny0_mm = -50\nx1_mm = 100\ny1_mm = 50",
+            ["obstacle #1", "outside the arena"],
+        ),
     ],
 )
 def test_bad_world_files_say_what_is_wrong(tmp_path: Path, text: str, words: list[str]):

@@ -78,17 +78,19 @@ def test_track_text_without_intrinsics_says_so(shots, capsys):
     assert out.count("\n") == 1 and "ok" in out and "robot x=" in out and "target -" in out
 
 
-def test_track_reports_an_unreadable_image_and_prints_the_smoothed_pose(shots, tmp_path, capsys):
+def test_track_fails_on_an_unreadable_image_and_prints_the_smoothed_pose(shots, tmp_path, capsys):
     paths, intr, _, _ = shots
     broken = tmp_path / "broken.png"
     broken.write_bytes(b"not a png")
     images = (paths[0], str(broken), paths[1])
-    assert run("track", "--image", *images, "--intrinsics", intr, "--smoothing", "0.5") == 0
-    lines = capsys.readouterr().out.splitlines()
+    assert run("track", "--image", *images, "--intrinsics", intr, "--smoothing", "0.5") == 1
+    out, err = capsys.readouterr()
+    lines = out.splitlines()
     assert len(lines) == 3 and all("smoothed x=" in lines[i] for i in (0, 2))
     dropped = " ".join(lines[1].split())
     assert dropped == f"frame - t= - s no_frame robot - target - (cannot read image {broken})"
-    assert run("track", "--image", *images, "--intrinsics", intr, "--json") == 0
+    assert err.splitlines()[-1] == f"track: error: 1 of 3 images: cannot read image {broken}"
+    assert run("track", "--image", *images, "--intrinsics", intr, "--json") == 1
     records = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
     assert [r["frame"] for r in records] == [0, None, 2]
     assert records[1]["status"] == "no_frame" and records[1]["t_s"] is None
