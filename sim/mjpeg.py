@@ -106,6 +106,7 @@ class MjpegServer:
         fps: float | None = None,
         quality: int = 90,
         clock: Clock | None = None,
+        client_timeout_s: float = 5.0,
     ) -> None:
         if fps is None:  # the camera's own rate when it has one (SyntheticCamera.config.fps)
             fps = float(getattr(getattr(camera, "config", None), "fps", DEFAULT_FPS))
@@ -116,10 +117,14 @@ class MjpegServer:
         self._stop = threading.Event()
         frames = _Frames(camera, fps, quality, self._stop, clock)
         try:
-            self._httpd = ThreadingHTTPServer((host, port), _handler(frames))
+            self._httpd = ThreadingHTTPServer((host, port), _handler(frames, client_timeout_s))
         except OSError as e:
             raise CameraError(f"cannot serve the camera on {host}:{port}: {e}") from e
-        self._httpd.daemon_threads = True
+        # Request threads are joined on close, never left to the interpreter's exit: a daemon
+        # thread still inside OpenCV (rendering, JPEG encoding) when the process finalizes is
+        # unwound through C++ frames, and the process aborts (SIGABRT) instead of exiting.
+        self._httpd.daemon_threads = False
+        self._httpd.block_on_close = True
         self.host = host
         self.fps = fps
         self.port = int(self._httpd.server_address[1])
@@ -142,7 +147,8 @@ class MjpegServer:
         return f"http://{self.host}:{self.port}{FRAME_PATH}"
 
     def close(self) -> None:
-        """Stop serving: end every stream and free the port."""
+        """Stop serving: end every stream, wait for its thread (a client that stopped reading
+        for at most ``client_timeout_s``) and free the port."""
         if self._stop.is_set():
             return
         self._stop.set()
@@ -157,9 +163,10 @@ class MjpegServer:
         self.close()
 
 
-def _handler(frames: _Frames) -> type[BaseHTTPRequestHandler]:
+def _handler(frames: _Frames, client_timeout_s: float) -> type[BaseHTTPRequestHandler]:
     class Handler(BaseHTTPRequestHandler):
         protocol_version = "HTTP/1.0"
+        timeout = client_timeout_s  # a socket write to a client that stopped reading gives up
 
         def do_GET(self) -> None:
             path = self.path.split("?", 1)[0]
@@ -172,7 +179,7 @@ def _handler(frames: _Frames) -> type[BaseHTTPRequestHandler]:
                     self._page()
                 else:
                     self.send_error(HTTPStatus.NOT_FOUND, f"try {STREAM_PATH} or {FRAME_PATH}")
-            except (BrokenPipeError, ConnectionResetError):
+            except (BrokenPipeError, ConnectionResetError, TimeoutError):
                 pass  # the client went away
             except CameraError as e:
                 log.info("MJPEG stream ended: %s", e)

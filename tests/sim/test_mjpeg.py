@@ -166,3 +166,40 @@ def test_bad_settings_are_rejected():
         MjpegServer(Numbered(), 0, fps=0)
     with pytest.raises(ValueError, match="quality"):
         MjpegServer(Numbered(), 0, quality=0)
+
+
+class Noisy(FrameSource):
+    """Large frames that JPEG cannot shrink, so a client that stops reading fills its socket."""
+
+    def __init__(self) -> None:
+        self._rng = np.random.default_rng(0)
+        self._n = 0
+
+    def read(self) -> Frame:
+        self._n += 1
+        image = self._rng.integers(0, 255, (600, 800, 3), dtype=np.uint8)
+        return Frame(image, t_s=0.1 * self._n, index=self._n)
+
+    def close(self) -> None:
+        pass
+
+
+def test_close_waits_for_every_client_thread_even_one_that_stopped_reading():
+    """No request thread may outlive close(): one still inside OpenCV when the process exits
+    is unwound through C++ frames and the process aborts instead of exiting."""
+    server = MjpegServer(Noisy(), 0, fps=100.0, client_timeout_s=1.0)
+    stalled = socket.socket()
+    stalled.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+    stalled.connect(("127.0.0.1", server.port))
+    stalled.sendall(b"GET /stream.mjpg HTTP/1.0\r\n\r\n")
+    assert stalled.recv(64).startswith(b"HTTP/1.0 200")  # then it reads no more
+    reading = urllib.request.urlopen(server.url, timeout=5)
+    reading.read(4_000_000)  # frames shared with the stalled client: its socket is full now
+    handlers = [t for t in threading.enumerate() if "process_request_thread" in t.name]
+    assert len(handlers) >= 2
+    try:
+        server.close()
+        assert not [t for t in handlers if t.is_alive()]
+    finally:
+        stalled.close()
+        reading.close()
