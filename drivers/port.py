@@ -1,12 +1,17 @@
 """Opening, configuring and closing the serial port: 8N2 at the robot's rate, no flow control.
 
 ``exclusive`` takes pyserial's advisory lock (``flock``), so a second program that also locks
-(another driver, ``minicom``) cannot open the port while the driver has it.
+(another driver, ``minicom``) cannot open the port while the driver has it, and on Linux also
+sets the tty's exclusive mode (``TIOCEXCL``), so that no other program (``cat``, a terminal) can
+open it at all and silently read replies meant for the driver: its open fails with EBUSY.
+(Root may still open the port; a program that had it open before the driver keeps it.)
 """
 
 from __future__ import annotations
 
+import errno
 import logging
+import sys
 
 import serial
 
@@ -30,9 +35,29 @@ def open_port(
         configure(port, baudrate, exclusive)
         if not port.is_open:
             port.open()
+        if exclusive:
+            _tty_exclusive(port, True)
     except (serial.SerialException, OSError, ValueError) as e:
         raise PortError(open_message(name, e)) from e
     return port
+
+
+def _tty_exclusive(port: serial.SerialBase, on: bool) -> None:
+    """Set or clear Linux's exclusive mode on a real tty (other ports have no such thing)."""
+    if not sys.platform.startswith("linux"):
+        return
+    import fcntl
+    import termios
+
+    from serial import serialposix
+
+    if not isinstance(port, serialposix.Serial) or port.fd is None:
+        return
+    try:
+        fcntl.ioctl(port.fd, termios.TIOCEXCL if on else termios.TIOCNXCL)
+    except OSError as e:
+        if e.errno != errno.ENOTTY:
+            raise
 
 
 def configure(port: serial.SerialBase, baudrate: int, exclusive: bool) -> None:
@@ -51,8 +76,11 @@ def configure(port: serial.SerialBase, baudrate: int, exclusive: bool) -> None:
 
 
 def close_port(port: serial.SerialBase, name: str) -> None:
-    """Close, logging (not raising) what a vanished device says."""
+    """Clear exclusive mode (it outlives this descriptor while another holds the tty) and close,
+    logging (not raising) what a vanished device says."""
     try:
+        if port.is_open:
+            _tty_exclusive(port, False)
         port.close()
     except (serial.SerialException, OSError) as e:
         log.debug("closing %s: %s", name, e)

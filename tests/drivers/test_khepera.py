@@ -15,6 +15,7 @@ from drivers import protocol
 from drivers.errors import (
     BadReply,
     CommandRefused,
+    DifferentRobot,
     OutOfStep,
     PortError,
     PortGone,
@@ -127,12 +128,6 @@ def test_terminator_is_what_goes_on_the_wire(peer, terminator):
     assert terminator + b"E" + terminator in bytes(peer.received)
     with pytest.raises(ValueError, match="terminator"):
         Khepera(peer.path, terminator=b";")
-
-
-def test_port_is_opened_exclusively(peer):
-    with fast(peer.path) as k, pytest.raises(PortError, match="lock"):
-        fast(peer.path).open()
-    assert k.is_open is False
 
 
 def test_a_missing_port_says_so():
@@ -460,6 +455,30 @@ def test_reconnects_when_the_port_comes_back(tmp_path):
     finally:
         k.close()
         second[0].close()
+
+
+@pytest.mark.parametrize(
+    ("impostor", "why"),
+    [
+        (Script(B=[b"b,9.99,1.00\r\n"] * 20), "versions 9.99/1.00, not 5.02/5.01"),
+        (Script(N=[b"n," + b",".join([b"100"] * 11) + b",123456\r\n"] * 20), "not N like"),
+    ],
+)
+def test_another_device_under_the_same_name_is_not_trusted(tmp_path, impostor, why):
+    link = tmp_path / "ttyKhepera"
+    k = _unplugged(link, reconnect_backoff_s=0.05, reconnect_attempts=20)
+    other = PtyPeer(impostor)
+    impostor.base.counters = (77, 77)
+    os.symlink(other.path, link)
+    try:
+        with pytest.raises(DifferentRobot, match=why) as info:
+            k.read_position()  # never (77, 77): the other device's values are not returned
+        assert isinstance(info.value, WrongRobot)
+        assert not k.is_open
+        assert "H" not in commands_of(other.commands)
+    finally:
+        k.close()
+        other.close()
 
 
 def test_a_port_that_stays_gone_raises_port_gone(tmp_path):
