@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import json
+import sys
 import time
 from datetime import datetime
 from pathlib import Path
@@ -54,6 +56,11 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument("--no-record", action="store_true", help="write no rerun recordings")
     add_frame_args(p)
+    p.add_argument(
+        "--json",
+        action="store_true",
+        help='print {"out", "model", "fig4", "fig6", "fig7"} as JSON (the summary to stderr)',
+    )
     p.set_defaults(func=run)
 
 
@@ -82,7 +89,16 @@ def run(args: argparse.Namespace) -> int:
     fig4 = plot_map(ekm, out / "fig4.png", title="Figure 4: the trained 6x6 EKM")
     fig6 = ex.run_fig6(out, config, ekm=ekm, model_info=model, progress=progress).to_dict()
     fig7 = ex.run_fig7(out, config, starts=args.starts, ekm=ekm, progress=progress).to_dict()
-    print(_summary(out, model, fig4, fig6, fig7, recordings, time.perf_counter() - t0))
+    summary = _summary(out, model, fig4, fig6, fig7, recordings, time.perf_counter() - t0)
+    if args.json:
+        print(summary, file=sys.stderr)
+        print(
+            json.dumps(
+                {"out": str(out), "model": model, "fig4": str(fig4), "fig6": fig6, "fig7": fig7}
+            )
+        )
+    else:
+        print(summary)
     return 0
 
 

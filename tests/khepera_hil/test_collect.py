@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import csv
+import json
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -149,3 +152,19 @@ def test_resume_of_a_complete_file_cuts_its_half_written_last_line(tmp_path, cap
     assert "already holds 3 examples" in capsys.readouterr().err
     assert path.read_text().endswith("\n")
     assert len(read_examples(path)[0]) == 3  # train reads it
+
+
+def test_the_collect_command_json_is_alone_on_stdout_and_progress_is_plain_lines(tmp_path):
+    out = tmp_path / "d.csv"
+    argv = ["collect", "--emulator", "--camera-size", "640x480", "--no-record", "--n", "5"]
+    run = subprocess.run(
+        [sys.executable, "-m", "khepera_hil", *argv, "--out", str(out), "--json"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert run.returncode == 0, run.stderr
+    report = json.loads(run.stdout)  # the whole of stdout
+    assert (report["dataset"], report["examples"], report["new"]) == (str(out), 5, 5)
+    assert len(out.read_text().splitlines()) == 6
+    assert "\r" not in run.stderr and "collected: 5/5 example (100%)" in run.stderr

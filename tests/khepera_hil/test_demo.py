@@ -11,8 +11,12 @@ from khepera_hil.inspect_rrd import read_recording, summarize
 def test_small_demo_writes_every_result_and_readable_recordings(tmp_path, capsys):
     out = tmp_path / "demo"
     argv = ["demo", "--out", str(out), "--examples", "80", "--pairs", "1", "--starts", "1"]
-    assert main(argv) == 0
-    printed = capsys.readouterr().out
+    assert main([*argv, "--json"]) == 0
+    captured = capsys.readouterr()
+    result = json.loads(captured.out)  # --json: the whole of stdout is one object
+    printed = captured.err  # and the summary for a person goes to stderr
+    assert result["fig6"] == json.loads((out / "fig6.json").read_text())
+    assert result["model"]["examples"] == 80 and result["fig4"] == str(out / "fig4.png")
     for name in ("examples.csv", "model.npz", "fig4.png", "fig6.png", "fig6.json", "fig7.png"):
         assert (out / name).stat().st_size > 0, name
         assert name in printed
