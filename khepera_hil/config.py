@@ -59,6 +59,8 @@ class RobotConfig:
 
 
 FRAME_KEEPING = ("thin", "all")
+DEFAULT_VIEWER_URL = "rerun+http://127.0.0.1:9876/proxy"
+"""Where a rerun viewer started with ``rerun`` listens."""
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,13 @@ from typing import TYPE_CHECKING
 
 from drivers.protocol import BAUD_RATES
 from khepera_hil.commands._argtypes import frame_width, pixel_size, positive_float, seed_value
-from khepera_hil.config import DEFAULT_CAMERA_PX, FRAME_KEEPING, RecorderConfig, RobotConfig
+from khepera_hil.config import (
+    DEFAULT_CAMERA_PX,
+    DEFAULT_VIEWER_URL,
+    FRAME_KEEPING,
+    RecorderConfig,
+    RobotConfig,
+)
 from khepera_hil.lab import FIELDS, LAB_FILE, LabError, Setting, find_lab, resolve
 
 if TYPE_CHECKING:
@@ -31,8 +37,6 @@ SHEET_KINDS = (".png", ".pdf")
 
 def add_recording_args(parser: argparse.ArgumentParser) -> None:
     """Add --rrd, --spawn, --connect and --no-record to a command that runs the robot."""
-    from khepera_hil.recording.sinks import DEFAULT_VIEWER_URL
-
     g = parser.add_argument_group("recording")
     g.add_argument(
         "--rrd",

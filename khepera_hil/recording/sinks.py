@@ -7,8 +7,9 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any
 
+from khepera_hil.config import DEFAULT_VIEWER_URL
+
 APPLICATION_ID = "khepera-hil"
-DEFAULT_VIEWER_URL = "rerun+http://127.0.0.1:9876/proxy"
 
 
 class RecordingError(Exception):
