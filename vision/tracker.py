@@ -36,6 +36,8 @@ Roi = tuple[int, int, int, int]
 
 # Direction of each ArUco corner (TL, TR, BR, BL) from the marker centre, relative to the top.
 _CORNER_ANGLES_RAD = np.radians([45.0, -45.0, -135.0, 135.0])
+COARSE_MIN_SIDE_PX = 960
+"""Frames at least this wide (or high) are searched whole at half resolution first."""
 _SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_MAX_ITER + cv2.TERM_CRITERIA_EPS, 30, 0.01)
 
 
@@ -140,6 +142,8 @@ class Tracker:
         self._target_px: np.ndarray | None = None
         self._corner_px: dict[int, np.ndarray] = {}
         self._frames = 0
+        # what the last full-resolution search found; at first, every marker of the layout
+        self._seen_whole = {self.layout.robot_id, self.layout.target_id, *self.layout.corner_ids}
 
     @property
     def mapping(self) -> FloorMapping | None:
@@ -159,6 +163,13 @@ class Tracker:
         self._target_px = None
         self._corner_px.clear()
         self.detections = Detections()
+
+    def forget_robot(self) -> None:
+        """Forget where the robot and the target were (both moved by hand): the next frame is
+        searched whole; the floor mapping and its averaged corner markers stay."""
+        self._filter.reset()
+        self._robot_px.clear()
+        self._target_px = None
 
     def observe(self, source: FrameSource) -> Observation:
         """Read one frame and track it; a dropped frame gives a NO_FRAME observation."""
@@ -197,7 +208,7 @@ class Tracker:
                 self._since_full += 1
                 return found
         self._since_full = 0
-        return self._detect_in(image, None)
+        return self._search_whole(image)
 
     def _regions_do(self, found: Detections, searches: list[tuple[int, Roi]]) -> bool:
         """The robot found in its region, no corner marker moved (a bumped camera), and every
@@ -252,6 +263,27 @@ class Tracker:
             and len(self._robot_px) > 0
             and not (missing and self._since_full + 1 >= self.full_frame_every)
         )
+
+    def _search_whole(self, image: np.ndarray) -> Detections:
+        """The whole frame searched. A large frame is looked at in half resolution first, then
+        in full resolution around each marker found (a third of the cost); directly in full
+        resolution when it is small, or the half-resolution look missed a marker the last
+        whole-frame search found (or the robot), or a marker is not there in full resolution."""
+        if max(image.shape[:2]) >= COARSE_MIN_SIDE_PX:
+            grey = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+            corners, ids, _ = self._detector.detectMarkers(cv2.pyrDown(grey))
+            coarse = _detections(corners, ids, (0, 0), True)
+            if self._seen_whole | {self.layout.robot_id} <= set(coarse.ids):
+                h, w = grey.shape
+                rois = [
+                    _box(2 * c.mean(axis=0) + 0.5, 2.4 * _extent(c), w, h) for c in coarse.corners
+                ]
+                fine = self._detect_in(image, rois)
+                if sorted(fine.ids) == sorted(coarse.ids):
+                    return Detections(fine.ids, fine.corners, (), True)
+        found = self._detect_in(image, None)
+        self._seen_whole = set(found.ids)
+        return found
 
     def _detect_in(self, image: np.ndarray, rois: list[Roi] | None) -> Detections:
         if rois is None:
@@ -352,9 +384,12 @@ class Tracker:
 
 
 def _detector_params() -> cv2.aruco.DetectorParameters:
-    """OpenCV's defaults, with corners refined by fitting lines to the marker's edges."""
+    """OpenCV's defaults; corners refined by lines fitted to the marker's edges, bits read finer."""
     params = cv2.aruco.DetectorParameters()
     params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_CONTOUR
+    # bits read from 8 px a cell, not 4: a marker some 20 px across under a tilted lens was
+    # missed in every frame at some poses (800x450 camera); it costs no more
+    params.perspectiveRemovePixelPerCell = 8
     return params
 
 

@@ -22,7 +22,8 @@ from khepera_hil.robot import Frame, FrameDropped, FrameSource, Point, Pose, Tra
 from sim.camera import SyntheticCamera
 from sim.world import World
 from sim.world_config import load_world
-from vision.tracker import PoseFilter, Tracker
+from vision import tracker as tracker_module
+from vision.tracker import Detections, PoseFilter, Tracker
 
 
 def track_all(tracker: Tracker, cam, poses, targets=None, **render) -> list:
@@ -351,3 +352,39 @@ def test_a_target_put_down_later_is_found_by_a_periodic_whole_frame_search():
     tracker = Tracker(LAYOUT, intrinsics_of(cam), full_frame_every=10)
     assert full_frames(tracker, cam, poses, targets) == [0, 10, 20]
     assert tracker.track(frame(cam.render(poses[-1], targets[-1]), 30)).target is not None
+
+
+def test_a_whole_frame_search_at_half_resolution_finds_what_full_resolution_finds(monkeypatch):
+    cam = camera()
+    poses = random_poses(12, seed=8)
+    scenes = list(zip(poses, clear_targets(poses, seed=9), strict=True))
+    images = [cam.render(p, t) for p, t in scenes]
+
+    def whole_searches() -> list[Detections]:
+        tracker = Tracker(LAYOUT, intrinsics_of(cam), roi_tracking=False)
+        out = []
+        for i, image in enumerate(images):
+            assert tracker.track(frame(image, i)).ok
+            out.append(tracker.detections)
+        return out
+
+    coarse = whole_searches()
+    monkeypatch.setattr(tracker_module, "COARSE_MIN_SIDE_PX", 10**6)
+    for got, want in zip(coarse, whole_searches(), strict=True):
+        assert got.full_frame and sorted(got.ids) == sorted(want.ids) and len(want.ids) == 6
+        for k, c in zip(got.ids, got.corners, strict=True):
+            assert np.abs(c - want.of(k)[0]).max() < 0.05, k
+
+
+def test_a_robot_moved_by_hand_is_found_again_with_the_floor_mapping_kept():
+    cam = camera()
+    tracker = Tracker(LAYOUT, intrinsics_of(cam))
+    for i, p in enumerate(drive(5)):
+        assert tracker.track(frame(cam.render(p, Point(700.0, 500.0)), i)).ok
+    tracker.forget_robot()
+    assert tracker.mapping is not None and tracker.smoothed is None
+    moved, target = Pose(800.0, 200.0, 2.5), Point(300.0, 550.0)
+    obs = tracker.track(frame(cam.render(moved, target), 5))
+    assert obs.ok and tracker.detections.full_frame
+    assert math.hypot(obs.robot.x_mm - moved.x_mm, obs.robot.y_mm - moved.y_mm) < 1.5
+    assert obs.target.distance_to(target) < 1.0
