@@ -24,6 +24,7 @@ from khepera_hil.connect import emulated_rig
 from khepera_hil.control import EkmSteering, GotoConfig, goto
 from khepera_hil.ekm import ExtendedKohonenMap
 from khepera_hil.experiments import fig6_world, make_pairs
+from khepera_hil.experiments.common import teleport
 from khepera_hil.robot import WheelSpeeds
 from sim.camera import CameraConfig
 
@@ -71,10 +72,8 @@ def closed_loop(size: tuple[int, int], ekm: ExtendedKohonenMap) -> tuple[float, 
     loop_s = 0.0
     with rig:
         for start, target in make_pairs(PAIRS, 0, (world.arena_w_mm, world.arena_h_mm)):
-            rig.world.set_pose(start)
             rig.world.target = target
-            rig.clock.sleep(0.05)
-            rig.tracker.reset()
+            teleport(rig, start)
             t0 = time.perf_counter()
             result = goto(rig, steering, None, GotoConfig())
             loop_s += time.perf_counter() - t0
@@ -95,10 +94,8 @@ def open_loop(size: tuple[int, int], sent: list[list[WheelSpeeds]]) -> float:
     total_s, total_steps = 0.0, 0
     with rig:
         for (start, target), speeds in zip(pairs, sent, strict=True):
-            rig.world.set_pose(start)
             rig.world.target = target
-            rig.clock.sleep(0.05)
-            rig.tracker.reset()
+            teleport(rig, start)
             t0 = time.perf_counter()
             for s in speeds:
                 rig.observe()

@@ -125,10 +125,11 @@ def emulated(
 
 
 def teleport(rig: EmulatedRig, pose: Pose) -> None:
-    """Start a new trial: robot placed, sensors refreshed, the tracker searching afresh."""
+    """Start a new trial: robot placed, sensors refreshed, the tracker searching afresh for the
+    robot and the target (the camera has not moved: its floor mapping stays)."""
     rig.world.set_pose(pose)
     rig.clock.sleep(SETTLE_S + _camera_delay_s(rig))
-    rig.tracker.reset()
+    rig.tracker.forget_robot()
 
 
 def _camera_delay_s(rig: EmulatedRig) -> float:
