@@ -71,6 +71,7 @@ class RecordingData:
     recording_id: str
     complete: bool
     truncated: bool
+    writer: str  # the rerun version that wrote the file (open it with this viewer or newer)
     properties: dict[str, dict[str, Any]]
     static: dict[str, dict[str, Any]]
     series: dict[str, Series]
@@ -106,6 +107,7 @@ class RunSummary:
     file: str
     complete: bool
     truncated: bool
+    rerun_version: str  # of the writer: a viewer of this version or newer opens the file
     run_name: str | None
     command: str | None
     started: str | None
@@ -218,6 +220,7 @@ def _read(shown: Path, path: Path, layout: rrd_file.RrdLayout) -> RecordingData:
         recording_id=entry.recording_id,
         complete=layout.closed,
         truncated=layout.cut,
+        writer=layout.writer,
         properties=properties,
         static={k: v for k, v in static.items() if not k.startswith("__properties")},
         series={e: _series(e, r) for e, r in rows.items()},
@@ -315,6 +318,7 @@ def summarize(data: RecordingData) -> RunSummary:
         file=str(data.path),
         complete=data.complete,
         truncated=data.truncated,
+        rerun_version=data.writer,
         run_name=run.get("name"),
         command=" ".join(json.loads(argv)) if argv else None,
         started=run.get("started"),
@@ -396,7 +400,7 @@ def format_summary(s: RunSummary) -> str:
 
     state = "complete" if s.complete else ("TRUNCATED" if s.truncated else "incomplete (no footer)")
     lines = [
-        f"recording   {s.file} ({state})",
+        f"recording   {s.file} ({state}, written by rerun {s.rerun_version})",
         f"run         {s.run_name or '?'}: {s.command or '?'}  started {s.started or '?'}",
         f"duration    {s.steps} steps ({s.first_step}..{s.last_step}), "
         f"{s.robot_time_s:.2f} s robot time, {s.wall_time_s:.2f} s wall",

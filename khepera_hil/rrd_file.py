@@ -34,6 +34,7 @@ class RrdLayout:
     cut: bool  # the file ends inside a message header or payload
     ended: bool  # the End message is there
     footer: bool  # a stream footer follows it and points at its payload
+    writer: str = ""  # the rerun version that wrote the file, from the stream header
 
     @property
     def closed(self) -> bool:
@@ -52,22 +53,29 @@ def scan(path: str | Path) -> RrdLayout:
             return RrdLayout(size, ours, 0, cut=ours, ended=False, footer=False)
         if not head.startswith(STREAM_MAGIC):
             return RrdLayout(size, False, 0, cut=False, ended=False, footer=False)
+        writer = _version(head[4:8])
         pos = _STREAM_HEADER.size
         while pos < size:
             header = f.read(_MESSAGE_HEADER.size)
             if len(header) < _MESSAGE_HEADER.size:
-                return RrdLayout(size, True, pos, cut=True, ended=False, footer=False)
+                return RrdLayout(size, True, pos, True, False, False, writer)
             kind, length = _MESSAGE_HEADER.unpack(header)
             payload_at, end = pos + _MESSAGE_HEADER.size, pos + _MESSAGE_HEADER.size + length
             if end > size:
-                return RrdLayout(size, True, pos, cut=True, ended=False, footer=False)
+                return RrdLayout(size, True, pos, True, False, False, writer)
             if kind == _END_KIND:
                 f.seek(end)
                 footer = _locates(f.read(), payload_at, length)
-                return RrdLayout(size, True, end, cut=False, ended=True, footer=footer)
+                return RrdLayout(size, True, end, False, True, footer, writer)
             f.seek(end)
             pos = end
-        return RrdLayout(size, True, pos, cut=False, ended=False, footer=False)
+        return RrdLayout(size, True, pos, False, False, False, writer)
+
+
+def _version(raw: bytes) -> str:
+    """The header's writer version: major, minor, patch bytes (the fourth marks pre-releases)."""
+    major, minor, patch = raw[0], raw[1], raw[2]
+    return f"{major}.{minor}.{patch}"
 
 
 def _locates(tail: bytes, payload_at: int, length: int) -> bool:

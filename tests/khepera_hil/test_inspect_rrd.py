@@ -72,6 +72,8 @@ def test_summary_matches_the_run(recorded):
     assert s.summary == run.summary
     text = format_summary(s)
     assert "40 steps" in text and "3 tracking losses" in text and str(path) in text
+    writer = ".".join(rr.__version__.split(".")[:3])
+    assert s.rerun_version == writer and f"written by rerun {writer}" in text
 
 
 def test_cli_json_is_one_object_equal_to_the_summary(recorded, capsys):

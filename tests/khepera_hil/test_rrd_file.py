@@ -32,6 +32,7 @@ def test_a_file_rerun_closed_is_closed(tmp_path, closed):
     layout = _scan(tmp_path, closed)
     assert layout.stream and layout.ended and layout.footer and not layout.cut
     assert layout.closed and layout.size == len(closed)
+    assert layout.writer == ".".join(rr.__version__.split(".")[:3])  # which viewer opens it
 
 
 def test_every_cut_is_seen_and_whole_records_end_before_it(tmp_path, closed):
