@@ -12,7 +12,8 @@ from sim.camera import SyntheticCamera
 from sim.mjpeg import MjpegServer
 from sim.world import World
 from sim.world_config import load_world
-from vision.sources import VideoCaptureSource, open_source
+from vision.http_camera import HttpCamera
+from vision.sources import open_source
 from vision.tracker import Tracker
 
 
@@ -46,7 +47,7 @@ def test_tracking_through_an_mjpeg_stream_like_an_ip_camera():
     world, cam = world_and_camera()
     with MjpegServer(cam, fps=30.0) as server:
         source = open_source(server.url)
-        assert isinstance(source, VideoCaptureSource)
+        assert isinstance(source, HttpCamera)  # an MJPEG URL: frames stamped with their age
         tracker = Tracker(LAYOUT, intrinsics_of(cam))
         with source:
             observations = [tracker.observe(source) for _ in range(4)]
