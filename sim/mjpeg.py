@@ -8,11 +8,17 @@ clients: nothing is rendered while nobody watches. A frame older than one frame 
 served again (a client that starts watching after a pause gets a new frame, not the one left from
 before). Each part says when its frame was exposed (``X-Timestamp``, camera clock) and how old it
 is as it leaves (``X-Frame-Age``, seconds), so a client on another clock can tell its exposure.
+
+Connections are bounded: at most ``max_clients`` are served at once (one thread each; more get
+503 at once), and a client that sends no complete request, or stops reading a stream, within
+``client_timeout_s`` is dropped, so half-sent requests cannot pile up threads.
 """
 
 from __future__ import annotations
 
+import contextlib
 import logging
+import socket
 import threading
 import time
 from http import HTTPStatus
@@ -29,6 +35,53 @@ BOUNDARY = "khepera-frame"
 STREAM_PATH = "/stream.mjpg"
 FRAME_PATH = "/frame.jpg"
 DEFAULT_FPS = 15.0
+MAX_CLIENTS = 16
+"""Connections served at once; each holds a thread while it is open."""
+TIMEOUT_S = 5.0
+"""A client must finish its request, and keep reading a stream, within this."""
+_BUSY = b"HTTP/1.0 503 Service Unavailable\r\nContent-Length: 0\r\nConnection: close\r\n\r\n"
+
+
+def _turn_away(request: socket.socket) -> None:
+    """Answer 503 without waiting: read what already came (closing on unread bytes would reset
+    the connection before the client reads the answer), then write into the fresh buffer."""
+    with contextlib.suppress(OSError):
+        request.setblocking(False)
+        with contextlib.suppress(BlockingIOError):
+            request.recv(65536)
+        request.sendall(_BUSY)
+
+
+class _BoundedServer(ThreadingHTTPServer):
+    """A threading HTTP server that serves at most ``max_clients`` connections at once."""
+
+    # Request threads are joined on close, never left to the interpreter's exit: a daemon
+    # thread still inside OpenCV (rendering, JPEG encoding) when the process finalizes is
+    # unwound through C++ frames, and the process aborts (SIGABRT) instead of exiting.
+    daemon_threads = False
+    block_on_close = True
+    request_queue_size = 64  # a burst of connections waits to be turned away, not refused
+
+    def __init__(self, address: tuple[str, int], handler: type, max_clients: int) -> None:
+        self._slots = threading.BoundedSemaphore(max_clients)
+        super().__init__(address, handler)
+
+    def process_request(self, request: socket.socket, client_address: object) -> None:
+        if not self._slots.acquire(blocking=False):
+            _turn_away(request)
+            self.shutdown_request(request)
+            return
+        try:
+            super().process_request(request, client_address)
+        except BaseException:
+            self._slots.release()
+            raise
+
+    def process_request_thread(self, request: socket.socket, client_address: object) -> None:
+        try:
+            super().process_request_thread(request, client_address)
+        finally:
+            self._slots.release()
 
 
 class _Frames:
@@ -96,7 +149,9 @@ class MjpegServer:
     """An HTTP server thread streaming ``camera`` as MJPEG on ``host:port`` (0 = any free port).
 
     ``fps`` caps the render rate; None takes the camera's ``config.fps`` (else 15). ``clock``
-    is the camera's clock (the frames' ``t_s``), for the ``X-Frame-Age`` of each part."""
+    is the camera's clock (the frames' ``t_s``), for the ``X-Frame-Age`` of each part.
+    ``max_clients`` connections are served at once; ``client_timeout_s`` bounds a request's
+    arrival and each write of a stream."""
 
     def __init__(
         self,
@@ -106,7 +161,8 @@ class MjpegServer:
         fps: float | None = None,
         quality: int = 90,
         clock: Clock | None = None,
-        client_timeout_s: float = 5.0,
+        client_timeout_s: float = TIMEOUT_S,
+        max_clients: int = MAX_CLIENTS,
     ) -> None:
         if fps is None:  # the camera's own rate when it has one (SyntheticCamera.config.fps)
             fps = float(getattr(getattr(camera, "config", None), "fps", DEFAULT_FPS))
@@ -114,17 +170,19 @@ class MjpegServer:
             raise ValueError(f"MJPEG fps must be positive, got {fps}")
         if not 1 <= quality <= 100:
             raise ValueError(f"JPEG quality must be 1..100, got {quality}")
+        if max_clients < 1 or not client_timeout_s > 0:
+            raise ValueError(
+                f"need max_clients >= 1 and client_timeout_s > 0, "
+                f"got {max_clients}, {client_timeout_s}"
+            )
         self._stop = threading.Event()
         frames = _Frames(camera, fps, quality, self._stop, clock)
         try:
-            self._httpd = ThreadingHTTPServer((host, port), _handler(frames, client_timeout_s))
+            self._httpd = _BoundedServer(
+                (host, port), _handler(frames, client_timeout_s), max_clients
+            )
         except OSError as e:
             raise CameraError(f"cannot serve the camera on {host}:{port}: {e}") from e
-        # Request threads are joined on close, never left to the interpreter's exit: a daemon
-        # thread still inside OpenCV (rendering, JPEG encoding) when the process finalizes is
-        # unwound through C++ frames, and the process aborts (SIGABRT) instead of exiting.
-        self._httpd.daemon_threads = False
-        self._httpd.block_on_close = True
         self.host = host
         self.fps = fps
         self.port = int(self._httpd.server_address[1])
@@ -166,7 +224,7 @@ class MjpegServer:
 def _handler(frames: _Frames, client_timeout_s: float) -> type[BaseHTTPRequestHandler]:
     class Handler(BaseHTTPRequestHandler):
         protocol_version = "HTTP/1.0"
-        timeout = client_timeout_s  # a socket write to a client that stopped reading gives up
+        timeout = client_timeout_s  # the socket's: a request line, headers and every write
 
         def do_GET(self) -> None:
             path = self.path.split("?", 1)[0]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import http.client
 import socket
 import threading
 import time
@@ -168,6 +169,54 @@ def test_bad_settings_are_rejected():
         MjpegServer(Numbered(), 0, quality=0)
 
 
+BUSY = (urllib.error.HTTPError, http.client.RemoteDisconnected, ConnectionResetError)
+"""How a client sees a server at its connection limit: 503, or the connection closed."""
+
+
+def _frame_when_free(url: str, deadline_s: float = 30.0) -> bytes:
+    """A frame from ``url`` once the server has a free slot again."""
+    deadline = time.monotonic() + deadline_s
+    while True:
+        try:
+            with urllib.request.urlopen(url, timeout=5) as r:
+                return r.read()
+        except BUSY as e:
+            assert getattr(e, "code", 503) == 503 and time.monotonic() < deadline
+            time.sleep(0.1)
+
+
+def _half_sent(port: int, n: int) -> list[socket.socket]:
+    """``n`` connections that each send part of a request line and then nothing."""
+    held = []
+    for _ in range(n):
+        s = socket.create_connection(("127.0.0.1", port), timeout=5)
+        s.sendall(b"GET /stream.mj")
+        held.append(s)
+    return held
+
+
+def test_half_sent_requests_cannot_pile_up_threads():
+    before = threading.active_count()
+    with MjpegServer(Numbered(), fps=50, max_clients=4, client_timeout_s=0.5) as server:
+        held = _half_sent(server.port, 100)
+        try:
+            most = 0
+            answers = []
+            for s in held:  # each ends: 503 at once, or closed when its request timed out
+                most = max(most, threading.active_count() - before)
+                try:
+                    answers.append(s.recv(64))
+                except ConnectionResetError:
+                    answers.append(b"")
+            assert most <= 4 + 1  # 4 slots and the accept loop, never one thread a connection
+            assert all(a.startswith(b"HTTP/1.0 503") or a == b"" for a in answers)
+            assert sum(a.startswith(b"HTTP/1.0 503") for a in answers) >= 50
+            assert _frame_when_free(server.frame_url)[:2] == b"\xff\xd8"  # and it serves again
+        finally:
+            for s in held:
+                s.close()
+
+
 class Noisy(FrameSource):
     """Large frames that JPEG cannot shrink, so a client that stops reading fills its socket."""
 
@@ -203,3 +252,14 @@ def test_close_waits_for_every_client_thread_even_one_that_stopped_reading():
     finally:
         stalled.close()
         reading.close()
+
+
+def test_a_stream_client_that_stops_reading_is_dropped():
+    with MjpegServer(Noisy(), fps=100, max_clients=1, client_timeout_s=0.3) as server:
+        stalled = socket.create_connection(("127.0.0.1", server.port), timeout=5)
+        stalled.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+        stalled.sendall(b"GET /stream.mjpg HTTP/1.0\r\n\r\n")  # then never reads
+        try:
+            assert _frame_when_free(server.frame_url)[:2] == b"\xff\xd8"  # its slot came free
+        finally:
+            stalled.close()
