@@ -156,6 +156,11 @@ def add_port_args(parser: argparse.ArgumentParser | argparse._ArgumentGroup) -> 
         help=f"baud rate, one of {', '.join(map(str, BAUD_RATES))} (mode 1 = 9600, "
         "2 = 19200, 3 = 38400; default: the lab file's, else 9600)",
     )
+    add_lab_arg(parser)
+
+
+def add_lab_arg(parser: argparse.ArgumentParser | argparse._ArgumentGroup) -> None:
+    """--lab FILE: the lab file whose values fill the options not given."""
     parser.add_argument(
         "--lab",
         type=Path,

@@ -8,7 +8,13 @@ from pathlib import Path
 from typing import Any
 
 from khepera_hil.commands._argtypes import ranged
-from khepera_hil.commands._options import arena_spec, layout_from_args, sheet_path
+from khepera_hil.commands._options import (
+    add_lab_arg,
+    apply_lab,
+    arena_spec,
+    layout_from_args,
+    sheet_path,
+)
 
 
 def register(subparsers: Any) -> None:
@@ -32,7 +38,8 @@ def register(subparsers: Any) -> None:
         "--arena", type=arena_spec, default=None, metavar="WxH", help="arena in mm (1000x750)"
     )
     p.add_argument("--dpi", type=dpi_value, default=300, help="print dots per inch (300)")
-    p.set_defaults(func=run)
+    add_lab_arg(p)
+    p.set_defaults(func=run, parser=p)
 
 
 dpi_value = ranged(int, lambda v: 72 <= v <= 2400, "between 72 and 2400")
@@ -42,6 +49,7 @@ dpi_value = ranged(int, lambda v: 72 <= v <= 2400, "between 72 and 2400")
 def run(args: argparse.Namespace) -> int:
     from vision.sheet import write_sheet
 
+    apply_lab(args.parser, args, ("layout", "arena"))
     layout = layout_from_args(args)
     written = write_sheet(args.out, layout, dpi=args.dpi)
     for path in written:

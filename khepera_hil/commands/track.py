@@ -9,7 +9,7 @@ import sys
 from typing import Any
 
 from khepera_hil.commands._argtypes import fraction, positive_int
-from khepera_hil.commands._options import arena_spec, layout_from_args
+from khepera_hil.commands._options import add_lab_arg, arena_spec, layout_from_args
 
 
 def register(subparsers: Any) -> None:
@@ -22,11 +22,12 @@ def register(subparsers: Any) -> None:
             "millimetres, or why they are missing. Use it to check a camera set-up."
         ),
     )
-    src = p.add_mutually_exclusive_group(required=True)
+    src = p.add_mutually_exclusive_group()
     src.add_argument(
         "--camera",
         metavar="SRC",
-        help="device index (0), video file, stream URL, folder or glob of images",
+        help="device index (0), video file, stream URL, folder or glob of images "
+        "(default: the lab file's)",
     )
     src.add_argument("--image", metavar="FILE", nargs="+", help="one or more image files")
     p.add_argument(
@@ -49,14 +50,21 @@ def register(subparsers: Any) -> None:
         help="in [0, 1): also print an alpha-beta filtered pose (`smoothed`) next to the raw "
         "one; 0 (default): off",
     )
-    p.set_defaults(func=run)
+    add_lab_arg(p)
+    p.set_defaults(func=run, parser=p)
 
 
 def run(args: argparse.Namespace) -> int:
+    from khepera_hil.commands._options import apply_lab
     from khepera_hil.robot import TrackingStatus
     from vision.calibration import Intrinsics
     from vision.sources import EndOfStream, ImageFolderSource, open_source
     from vision.tracker import Tracker
+
+    names = ("intrinsics", "layout", "arena")
+    apply_lab(args.parser, args, names if args.image else ("camera", *names))
+    if not (args.image or args.camera):
+        args.parser.error("say what to track: --camera SRC or --image FILE (or the lab's camera)")
 
     layout = layout_from_args(args)
     intrinsics = Intrinsics.load(args.intrinsics) if args.intrinsics else None

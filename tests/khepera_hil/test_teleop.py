@@ -142,3 +142,18 @@ def test_teleop_in_a_terminal_from_a_scripted_key_sequence(tmp_path):
     counters = [int(m) for m in re.findall(r"counters\s+(-?\d+)", text)]
     assert counters[-1] > 500  # the wheels turned
     assert re.search(r"camera\s+x\s+\d+\.\d mm", text)
+
+
+def test_teleop_on_a_robot_without_a_camera_shows_its_sensors_only():
+    from khepera_hil import RobotConfig, make_robot
+    from sim.emulator import Emulator
+
+    with Emulator(robot_baud=9600) as emu, make_robot(RobotConfig(port=emu.port)) as robot:
+        shown: list[list[str]] = []
+        keys = iter(["w", "", "q"])
+        config = TeleopConfig(rate_hz=20.0)
+        summary = teleop(robot, lambda _t: next(keys), shown.append, config, camera=False)
+        assert emu.world.measured_speed() == (0, 0)
+    assert summary.last is None and summary.keys == 2
+    assert all(lines[-1].endswith("no camera") for lines in shown)
+    assert re.search(r"wheels\s+5\s+5", shown[0][0])

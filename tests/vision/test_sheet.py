@@ -226,3 +226,13 @@ def test_board_page_is_a4_with_the_board_at_true_size_and_a_scale_bar():
     assert (label_band < 128).sum() > 100  # the label line is printed above the board
     with pytest.raises(ValueError, match="does not fit on A4"):
         render_board_page(BoardSpec(square_mm=60.0, marker_mm=40.0), DPI)
+
+
+def test_markers_take_the_layout_from_the_lab_file(tmp_path, monkeypatch, capsys):
+    (tmp_path / "big.json").write_text(json.dumps({"corner_side_mm": 120.0}))
+    (tmp_path / "khepera-hil.toml").write_text('[arena]\nlayout = "big.json"\n')
+    monkeypatch.chdir(tmp_path)
+    assert main(["markers", "--out", "lab.png", "--dpi", "100"]) == 0
+    written = capsys.readouterr().out.split()
+    assert len(written) == len(render_sheet(MarkerLayout(corner_side_mm=120.0), 100))
+    assert len(written) > len(render_sheet(MarkerLayout(), 100))

@@ -70,6 +70,21 @@ def test_track_json_lines_match_the_truth(shots, capsys):
     assert abs(lines[1]["target"]["x_mm"] - target.x_mm) < 1.5
 
 
+def test_track_takes_camera_and_intrinsics_from_the_lab_file(shots, tmp_path, monkeypatch, capsys):
+    paths, intr, poses, _ = shots
+    lab = f'[camera]\nsource = "{paths[1]}"\nintrinsics = "{intr}"\n'
+    (tmp_path / "khepera-hil.toml").write_text(lab)
+    monkeypatch.chdir(tmp_path)
+    assert run("track", "--json", "--frames", "1") == 0
+    out, err = capsys.readouterr()
+    robot = json.loads(out)["robot"]
+    assert "undistorted" not in err  # the lab's intrinsics were used
+    assert math.hypot(robot["x_mm"] - poses[1].x_mm, robot["y_mm"] - poses[1].y_mm) < 1.5
+    assert run("track", "--json", "--camera", paths[2], "--frames", "1") == 0  # option wins
+    robot = json.loads(capsys.readouterr().out)["robot"]
+    assert math.hypot(robot["x_mm"] - poses[2].x_mm, robot["y_mm"] - poses[2].y_mm) < 1.5
+
+
 def test_track_text_without_intrinsics_says_so(shots, capsys):
     paths, _, _, _ = shots
     assert run("track", "--camera", str(paths[0]), "--frames", "1") == 0
