@@ -46,9 +46,13 @@ def run_show(args: argparse.Namespace) -> int:
     path = lab_path(args.lab)
     print(f"lab file: {path}" + ("" if path.is_file() else " (none; defaults and options only)"))
     for name, s in settings.items():
-        value = "-" if s.value is None else _plain(s.value)
+        value = _UNSET.get(name, "-") if s.value is None else _plain(s.value)
         print(f"  {name:<11} {value!s:<28} from {s.source}")
     return 0
+
+
+_UNSET = {"layout": "(the design's markers)", "arena": "(the layout's; 1000x750 by default)"}
+"""How ``lab show`` names a value nobody set, where None means a default of its own."""
 
 
 def _plain(value: Any) -> Any:
