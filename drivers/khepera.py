@@ -307,7 +307,7 @@ class Khepera(KheperaCommands):
             return
         self._exchange().reader.write(line)
         try:
-            self._resync(command, attempt, repeatable)
+            self._resync(command, attempt + 1, repeatable)  # it went out unproven just now
         except KheperaError:
             self._exchange().reader.write(line)
             raise
@@ -320,12 +320,11 @@ class Khepera(KheperaCommands):
         except AttemptFailed as f:
             self._emit("resync", None, f, 0)
             self._count("failures")
-            raise f.kind(
-                f"{command}: {f} after {attempt - 1} attempt{'s' if attempt > 2 else ''}"
-                + ("" if repeatable else " (it may or may not have been executed)"),
-                f.raw,
-                command,
-            ) from None
+            sent = attempt - 1
+            when = f"after {sent} attempt{'s' if sent > 1 else ''}" if sent else "before sending it"
+            if not repeatable and sent:
+                when += " (it may or may not have been executed)"
+            raise f.kind(f"{command}: {f}, {when}", f.raw, command) from None
         self._emit(",".join(PROBE_LETTERS), " ".join(replies), None, 0)
 
     def _check_not_k3(self) -> None:

@@ -95,6 +95,9 @@ def test_a_robot_that_always_answers_late_gets_typed_errors_not_values():
                 k.read_position()
         with pytest.raises(KheperaError, match="D,0,0"):
             k.close()  # the stop went out, but its acknowledgement cannot be proven
+    deadline = time.monotonic() + 5.0
+    while robot.lines[-1:] != [b"D,0,0"] and time.monotonic() < deadline:
+        time.sleep(0.005)  # the device reads what was written before the port closed
     assert robot.lines[-1] == b"D,0,0"  # the stop was the last command the robot heard
 
 
