@@ -25,6 +25,7 @@ axle_mm = 53.4
 
 from __future__ import annotations
 
+import math
 import re
 import tomllib
 from collections.abc import Mapping
@@ -33,6 +34,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+from drivers.protocol import BAUD_RATES
 from drivers.units import DEFAULT_PULSE_MM
 
 LAB_FILE = "khepera-hil.toml"
@@ -140,14 +142,19 @@ def load_lab(path: Path) -> Lab:
 
 def _checked(path: Path, field: Field, raw: Any) -> Any:
     ok = (
-        isinstance(raw, int | float) and not isinstance(raw, bool) and raw > 0
+        isinstance(raw, int | float) and not isinstance(raw, bool) and 0 < raw < math.inf
         if field.kind is float
         else isinstance(raw, field.kind) and not isinstance(raw, bool)
     )
+    if ok and field.name == "baud" and raw not in BAUD_RATES:
+        rates = ", ".join(map(str, BAUD_RATES))
+        raise LabError(f"lab file {path}: [robot] baud must be one of {rates}, got {raw}")
     if field.kind is str and isinstance(raw, int) and field.name == "camera":
         raw, ok = str(raw), True  # camera = 0, a device index
     if not ok:
-        noun = {int: "a whole number", float: "a positive number", str: "a string"}[field.kind]
+        noun = {int: "a whole number", float: "a finite positive number", str: "a string"}[
+            field.kind
+        ]
         raise LabError(f"lab file {path}: [{field.table}] {field.key} must be {noun}, got {raw!r}")
     if field.is_path:
         return str(path.parent / raw) if not Path(raw).is_absolute() else raw

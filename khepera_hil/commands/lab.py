@@ -6,6 +6,8 @@ import argparse
 import json
 from typing import Any
 
+from khepera_hil.commands._argtypes import positive_float
+
 DESCRIPTION = (
     "The lab file (khepera-hil.toml in the working folder, or --lab FILE) holds what stays the "
     "same between commands: port, baud, camera, intrinsics, layout, arena and the odometry "
@@ -28,8 +30,8 @@ def register(subparsers: Any) -> None:
     show.add_argument("--intrinsics", help="camera intrinsics file")
     show.add_argument("--layout", help="marker layout JSON")
     show.add_argument("--arena", help="arena size WIDTHxHEIGHT in mm")
-    show.add_argument("--pulse-mm", type=float, help="wheel travel per encoder pulse, mm")
-    show.add_argument("--axle-mm", type=float, help="distance between the wheels, mm")
+    show.add_argument("--pulse-mm", type=positive_float, help="wheel travel per encoder pulse, mm")
+    show.add_argument("--axle-mm", type=positive_float, help="distance between the wheels, mm")
     show.add_argument("--json", action="store_true", help="print one JSON object")
     show.set_defaults(func=run_show, parser=show)
 

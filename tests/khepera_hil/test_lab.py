@@ -79,6 +79,9 @@ def test_a_command_without_a_port_anywhere_is_a_usage_error(tmp_path, monkeypatc
         ("[robto]\n", ["unknown table"]),
         ("[robot]\nbaud = 'fast'\n", ["[robot] baud", "whole number"]),
         ("[odometry]\npulse_mm = -1\n", ["pulse_mm", "positive"]),
+        ("[odometry]\npulse_mm = inf\n", ["pulse_mm", "finite positive", "inf"]),
+        ("[odometry]\naxle_mm = nan\n", ["axle_mm", "finite positive"]),
+        ("[robot]\nbaud = 1234\n", ["[robot] baud must be one of 9600, 19200", "1234"]),
         ("[robot\n", ["not valid TOML"]),
     ],
 )
@@ -113,3 +116,10 @@ def test_writing_the_odometry_keeps_the_rest_of_the_file(tmp_path):
     assert path.read_text().count("[odometry]") == 1
     with pytest.raises(LabError, match="does not exist"):
         find_lab(tmp_path / "none.toml")
+
+
+@pytest.mark.parametrize("value", ["inf", "nan", "-1"])
+def test_lab_show_refuses_a_non_finite_odometry_option(capsys, value):
+    with pytest.raises(SystemExit) as e:
+        main(["lab", "show", "--pulse-mm", value])
+    assert e.value.code == 2 and "--pulse-mm" in capsys.readouterr().err.splitlines()[-1]
