@@ -14,7 +14,8 @@ from sim.board_views import render_board_views
 from sim.camera import CameraConfig, SyntheticCamera
 from sim.lab_camera import jpeg_roundtrip
 from sim.realism import Realism
-from vision.calibration import BoardSpec, CharucoCalibrator, Intrinsics
+from vision.calibration import Intrinsics
+from vision.charuco import BoardSpec, CharucoCalibrator
 
 BOARD_VIEWS = 12
 """Board views a careful user shows the camera."""

@@ -18,7 +18,7 @@ from PIL import Image, ImageDraw, ImageFont
 from vision.markers import MarkerLayout, card_side_mm, marker_image
 
 if TYPE_CHECKING:
-    from vision.calibration import BoardSpec
+    from vision.charuco import BoardSpec
 
 A4_MM = (210.0, 297.0)
 MARGIN_MM = 10.0

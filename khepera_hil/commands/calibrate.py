@@ -192,7 +192,7 @@ def _board_args(p: argparse.ArgumentParser) -> None:
 
 
 def _spec(args: argparse.Namespace):
-    from vision.calibration import BoardSpec, parse_board
+    from vision.charuco import BoardSpec, parse_board
 
     cols, rows = parse_board(args.board)
     return BoardSpec(cols, rows, args.square_mm, args.marker_mm, args.dictionary)
@@ -213,7 +213,7 @@ def run_board(args: argparse.Namespace) -> int:
 
 
 def run_intrinsics(args: argparse.Namespace) -> int:
-    from vision.calibration import CharucoCalibrator
+    from vision.charuco import CharucoCalibrator
 
     _check_out(args.out)
     calibrator = CharucoCalibrator(_spec(args), min_coverage=args.min_coverage)

@@ -9,7 +9,7 @@ import pytest
 
 from sim.board_views import board_poses, render_board_views
 from sim.camera import CameraConfig, SyntheticCamera
-from vision.calibration import BoardSpec, CharucoCalibrator
+from vision.charuco import BoardSpec, CharucoCalibrator
 
 
 @pytest.fixture(scope="module")

@@ -1,4 +1,4 @@
-"""Intrinsics files, ChArUco calibration and the corner-marker floor mapping."""
+"""Intrinsics files and the corner-marker floor mapping."""
 
 from __future__ import annotations
 
@@ -10,15 +10,12 @@ import pytest
 from tracker_scenes import LAYOUT, camera, intrinsics_of
 
 from vision.calibration import (
-    BoardSpec,
     CalibrationError,
-    CharucoCalibrator,
     FloorCalibrator,
     Intrinsics,
     assumed_pinhole,
     corner_floor_points,
     fit_floor_mapping,
-    parse_board,
 )
 
 K = np.array([[910.0, 0.0, 641.5], [0.0, 905.0, 359.0], [0.0, 0.0, 1.0]])
@@ -103,64 +100,6 @@ def test_missing_file_and_unknown_format(tmp_path):
         Intrinsics.load(tmp_path / "cam.txt")
     with pytest.raises(CalibrationError, match="must end in"):
         Intrinsics(K, D, 1280, 720).save(tmp_path / "cam.ini")
-
-
-def board_views(cam, spec: BoardSpec, n: int = 10) -> list[np.ndarray]:
-    """The board held at n different poses 450-650 mm in front of the camera."""
-    board = spec.board()
-    w_mm, h_mm = spec.squares_x * spec.square_mm, spec.squares_y * spec.square_mm
-    centre = -np.array([w_mm / 2, h_mm / 2, 0.0])
-    rng = np.random.default_rng(3)
-    views = []
-    for i in range(n):
-        ax, ay = rng.uniform(-0.5, 0.5, 2)
-        r, _ = cv2.Rodrigues(np.array([ax, ay, rng.uniform(-0.3, 0.3)]))
-        shift = np.array([rng.uniform(-200, 200), rng.uniform(-100, 100), 450 + 20 * i])
-        tvec = r @ centre + shift
-        views.append(cam.render_board(board, cv2.Rodrigues(r)[0], tvec))
-    return views
-
-
-def test_charuco_views_recover_the_synthetic_intrinsics():
-    cam = camera()
-    spec = BoardSpec()
-    calib = CharucoCalibrator(spec)
-    views = board_views(cam, spec)
-    for image in views:
-        assert calib.add(image).accepted
-    again = calib.add(views[0])
-    assert not again.accepted and "earlier view" in again.reason
-    result = calib.calibrate()
-    k, d = result.intrinsics.camera_matrix, result.intrinsics.dist_coeffs.ravel()
-    true_k = cam.camera_matrix
-    assert result.views == len(views) and result.rms_px < 0.5
-    assert k[0, 0] == pytest.approx(true_k[0, 0], rel=0.01)
-    assert k[1, 1] == pytest.approx(true_k[1, 1], rel=0.01)
-    assert abs(k[0, 2] - true_k[0, 2]) < 5 and abs(k[1, 2] - true_k[1, 2]) < 5
-    assert d[0] == pytest.approx(-0.1, abs=0.02)
-    assert result.intrinsics.size == cam.image_size
-
-
-def test_calibration_needs_enough_good_views():
-    calib = CharucoCalibrator()
-    blank = np.full((480, 640, 3), 200, np.uint8)
-    verdict = calib.add(blank)
-    assert not verdict.accepted and verdict.corners == 0
-    with pytest.raises(CalibrationError, match="at least 4"):
-        calib.calibrate()
-
-
-def test_board_spec_and_image():
-    assert parse_board("7x5") == (7, 5)
-    with pytest.raises(CalibrationError):
-        parse_board("seven")
-    with pytest.raises(CalibrationError, match="smaller"):
-        BoardSpec(marker_mm=30.0)
-    image = BoardSpec().image(px_per_mm=10.0, margin_mm=10.0)
-    assert image.shape == (150 * 10 + 200, 210 * 10 + 200)
-    detector = cv2.aruco.CharucoDetector(BoardSpec().board())
-    _, ids, _, _ = detector.detectBoard(image)
-    assert ids is not None and len(ids) == 24
 
 
 def projected_corners(cam, layout=LAYOUT) -> dict[int, np.ndarray]:

@@ -210,7 +210,7 @@ def test_the_forward_arrow_is_inside_the_robot_cards_cut_line(pages):
 
 
 def test_board_page_is_a4_with_the_board_at_true_size_and_a_scale_bar():
-    from vision.calibration import BoardSpec
+    from vision.charuco import BoardSpec
     from vision.sheet import render_board_page
 
     spec = BoardSpec()

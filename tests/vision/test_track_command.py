@@ -17,14 +17,15 @@ import time
 import cv2
 import numpy as np
 import pytest
-from test_calibration import board_views
 from tracker_scenes import LAYOUT, camera, intrinsics_of
 
 from khepera_hil.commands import calibrate, track
 from khepera_hil.robot import Point, Pose, wrap_angle
+from sim.board_views import render_board_views
 from sim.camera import CameraConfig, SyntheticCamera
 from sim.world_config import load_world
-from vision.calibration import BoardSpec, CalibrationError
+from vision.calibration import CalibrationError
+from vision.charuco import BoardSpec
 from vision.markers import aruco_dictionary
 
 
@@ -178,7 +179,7 @@ def test_calibrate_intrinsics_from_a_folder_of_views_then_track_with_them(shots,
     folder = tmp_path / "views"
     folder.mkdir()
     arena_markers = cv2.aruco.ArucoDetector(aruco_dictionary(LAYOUT))
-    for i, image in enumerate(board_views(cam, BoardSpec(), n=8)):
+    for i, image in enumerate(render_board_views(cam, BoardSpec().board(), 8)):
         cv2.imwrite(str(folder / f"view{i}.png"), image)
         _, ids, _ = arena_markers.detectMarkers(image)
         assert ids is None or len(ids) == 0  # the board's markers never pass for the arena's
