@@ -8,31 +8,44 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:
-    from khepera_hil.experiments.fig6 import Metrics, Run
+    from khepera_hil.experiments.fig6 import Run
     from khepera_hil.robot import Point
+    from khepera_hil.summary import ConditionStats
     from sim.world_config import WorldConfig
+
+
+TYPICAL_QUANTILES = (0.2, 0.4, 0.6, 0.8)
+"""Figure 6 draws, per condition, the pairs at these quantiles of its final error."""
+
+
+def typical_runs(runs: list[Run], quantiles: tuple[float, ...] = TYPICAL_QUANTILES) -> list[Run]:
+    """The runs at the given quantiles of final error: typical, neither the best nor the worst."""
+    ranked = sorted(runs, key=lambda r: r.error_mm)
+    picks = sorted({round(q * (len(ranked) - 1)) for q in quantiles})
+    return [ranked[i] for i in picks]
 
 
 def plot_fig6(
     all_runs: dict[str, list[Run]],
-    metrics: dict[str, Metrics],
+    stats: dict[str, ConditionStats],
     path: Path,
-    shown: int = 4,
     *,
+    seed: int,
     arena_mm: tuple[float, float] = (1000.0, 750.0),
 ) -> Path:
-    """Trajectory panels like the paper's Figure 6: start, target, true and believed paths."""
+    """Trajectory panels like the paper's Figure 6, of typical pairs: start, target, paths."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.lines import Line2D
 
     names = list(all_runs)
     cols = 3
     rows = -(-len(names) // cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.4 * rows), squeeze=False)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.5 * rows + 0.8), squeeze=False)
     for ax, name in zip(axes.flat, names, strict=False):
-        for i, run in enumerate(all_runs[name][:shown]):
+        for i, run in enumerate(typical_runs(all_runs[name])):
             colour = f"C{i}"
             t = np.array([(p.x_mm, p.y_mm) for p in run.truth])
             ax.plot(t[:, 0], t[:, 1], "-", color=colour, lw=1.4)
@@ -41,16 +54,37 @@ def plot_fig6(
                 ax.plot(b[:, 0], b[:, 1], "--", color=colour, lw=0.9, alpha=0.8)
             ax.plot(run.start.x_mm, run.start.y_mm, "o", color=colour, ms=5)
             ax.plot(run.target.x_mm, run.target.y_mm, "x", color=colour, ms=8, mew=2)
-        m = metrics[name]
-        ax.set_title(f"{name}\n15 mm: {m.success_15mm:.2f}  path x{m.path_ratio:.2f}", fontsize=9)
+        s = stats[name]
+        low, high = s.success_15mm_ci95
+        ratio = "-" if s.path_ratio is None else f"{s.path_ratio:.2f}"
+        ax.set_title(
+            f"{name}\nwithin 15 mm {s.success_15mm:.2f} [{low:.2f}, {high:.2f}], path x{ratio}",
+            fontsize=8,
+        )
         ax.set_xlim(0, arena_mm[0])
         ax.set_ylim(0, arena_mm[1])
         ax.set_aspect("equal")
+        ax.set_xlabel("x (mm)", fontsize=7)
+        ax.set_ylabel("y (mm)", fontsize=7)
         ax.tick_params(labelsize=7)
     for ax in axes.flat[len(names) :]:
         ax.axis("off")
-    fig.suptitle("Figure 6: true paths (solid), believed paths (dashed), start o, target x")
-    fig.tight_layout()
+    legend = [
+        Line2D([], [], color="k", lw=1.4, label="true path"),
+        Line2D([], [], color="k", lw=0.9, ls="--", label="believed path"),
+        Line2D([], [], color="k", marker="o", ls="", label="start"),
+        Line2D([], [], color="k", marker="x", ls="", mew=2, label="target"),
+    ]
+    fig.legend(handles=legend, loc="lower center", ncol=4, fontsize=8)
+    quantiles = ", ".join(f"{q:.0%}" for q in TYPICAL_QUANTILES)
+    fig.suptitle(
+        f"Figure 6 (seed {seed}): per condition the pairs at the {quantiles} quantiles of its "
+        "final error, so typical runs, not the first ones\n"
+        "titles: share within 15 mm over every seed with its 95 % interval, median path ratio "
+        "of the successful runs",
+        fontsize=9,
+    )
+    fig.tight_layout(rect=(0, 0.04, 1, 1))
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path

@@ -70,9 +70,25 @@ def run_jobs(
     return results
 
 
+class InlineExecutor(Executor):
+    """Runs each job in this process as it is submitted: one worker needs no pool."""
+
+    def submit(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> Future:
+        future: Future = Future()
+        try:
+            future.set_result(fn(*args, **kwargs))
+        except Exception as e:
+            future.set_exception(e)
+        return future
+
+
 @contextlib.contextmanager
 def local_executor(workers: int) -> Iterator[Executor]:
-    """Spawned worker processes, each with one OpenCV thread (the cores are shared already)."""
+    """``workers`` spawned processes, each with one OpenCV thread (the cores are shared
+    already); one worker runs in this process."""
+    if workers <= 1:
+        yield InlineExecutor()
+        return
     spawn = multiprocessing.get_context("spawn")  # no fork under OpenCV's threads
     with ProcessPoolExecutor(
         max_workers=workers, mp_context=spawn, initializer=one_opencv_thread

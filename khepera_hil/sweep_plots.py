@@ -41,7 +41,7 @@ def plot_success(groups: Mapping[str, ConditionStats], path: Path, *, title: str
     plt = _pyplot()
     names = list(groups)
     y = np.arange(len(names))
-    fig, ax = plt.subplots(figsize=(7.5, 0.42 * len(names) + 1.6))
+    fig, ax = plt.subplots(figsize=(7.5, 0.42 * len(names) + 2.0))
     for offset, near, style in (
         (-0.14, False, {"fmt": "o", "color": "C0"}),
         (0.14, True, {"fmt": "o", "mfc": "white", "color": "C1"}),
@@ -60,7 +60,7 @@ def plot_success(groups: Mapping[str, ConditionStats], path: Path, *, title: str
     ax.set_xlim(-0.02, 1.02)
     ax.set_xlabel("share of runs ending within the radius of the target")
     ax.grid(True, axis="x", alpha=0.3)
-    ax.legend(fontsize=8, loc="lower left")
+    ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=2)
     ax.set_title(title or "success per condition", fontsize=10)
     return _save(fig, plt, path)
 

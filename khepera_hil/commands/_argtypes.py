@@ -52,5 +52,25 @@ def pixel_size(text: str) -> tuple[int, int]:
     return int(w), int(h)
 
 
+def seed_list(text: str) -> tuple[int, ...]:
+    """'0-9' or '0,3,7' (or both, '0-2,10'): the seeds of a sweep."""
+    from khepera_hil.sweep import parse_seeds
+
+    try:
+        return parse_seeds(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
+def vary_spec(text: str) -> Any:
+    """'NAME=V1,V2,...': one setting of a sweep and its values (a ``khepera_hil.sweep.Vary``)."""
+    from khepera_hil.sweep import parse_vary
+
+    try:
+        return parse_vary(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
 def _noun(kind: type) -> str:
     return {int: "a whole number", float: "a number"}.get(kind, kind.__name__)

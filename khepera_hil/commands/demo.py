@@ -123,9 +123,11 @@ def _summary(
     ]
     rows = {**fig6["conditions"], **fig6["baselines"]}
     for name, m in rows.items():
+        steps = "-" if m["median_steps"] is None else f"{m['median_steps']:g}"
+        ratio = "-" if m["path_ratio"] is None else f"{m['path_ratio']:.2f}"
         lines.append(
             f"  {name:<22}{m['success_15mm']:>8.0%}{m['success_30mm']:>8.0%}"
-            f"{m['median_steps']:>7g}{m['path_ratio']:>7.2f}{m['median_error_mm']:>7.1f}mm"
+            f"{steps:>7}{ratio:>7}{m['median_error_mm']:>7.1f}mm"
         )
     o = fig7["obstacles"]
     lines += [

@@ -10,8 +10,16 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from khepera_hil.commands._argtypes import pixel_size, positive_float, positive_int, seed_value
+from khepera_hil.commands._argtypes import (
+    pixel_size,
+    positive_float,
+    positive_int,
+    seed_list,
+    seed_value,
+    vary_spec,
+)
 from khepera_hil.commands._options import add_frame_args, frame_config
+from khepera_hil.sweep import VARIABLES
 
 if TYPE_CHECKING:
     from khepera_hil.experiments import Fig6Result, Fig7Result
@@ -101,6 +109,26 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument("--no-record", action="store_true", help="write no rerun recordings")
     add_frame_args(p)
+    p.add_argument(
+        "--seeds",
+        type=seed_list,
+        metavar="SEEDS",
+        help="run everything on each of these seeds, e.g. 0-9 or 0,3,7 (fig6, fig7); results "
+        "are pooled with 95 %% intervals, one row per trial in OUT/FIG_trials.csv",
+    )
+    p.add_argument(
+        "--vary",
+        type=vary_spec,
+        metavar="NAME=V1,V2,...",
+        help="sweep one setting, each value on every seed (fig6, fig7); NAME is one of: "
+        + "; ".join(f"{n} ({v.meaning})" for n, v in VARIABLES.items()),
+    )
+    p.add_argument(
+        "--dask",
+        metavar="SCHEDULER",
+        help="run the trials on the Dask cluster at this scheduler address instead of local "
+        "processes (pip install 'khepera-hil[dask]'); the same seeds give the same results",
+    )
     p.add_argument("--json", action="store_true", help="also print the results as JSON")
     p.set_defaults(func=run, parser=p)
 
@@ -119,8 +147,14 @@ def run(args: argparse.Namespace) -> int:
     chosen = _conditions(args) if args.conditions else (None, None)
     if args.model and not Path(args.model).exists():
         args.parser.error(f"--model {args.model} does not exist")
+    if args.figure == "fig4" and (args.seeds or args.vary or args.dask):
+        args.parser.error("fig4 draws one map; --seeds, --vary and --dask are for fig6 and fig7")
+    if args.seeds and args.seed:
+        args.parser.error("give either --seed or --seeds, not both")
+    sweep = ex.Sweep(seeds=args.seeds or (args.seed,), vary=args.vary, dask=args.dask)
     out = Path(args.out)
-    record_dir = None if args.no_record else args.record_dir or out / "recordings"
+    default_dir = out / "recordings" if sweep.single else None  # a sweep records on request
+    record_dir = None if args.no_record else args.record_dir or default_dir
     config = ex.ExperimentConfig(
         seed=args.seed,
         pairs=args.pairs,
@@ -133,19 +167,23 @@ def run(args: argparse.Namespace) -> int:
         realism=args.realism,
         time_scale=args.time_scale,
     )
-    progress = Progress(f"experiment {args.figure}").note
+    bar = Progress(f"experiment {args.figure}", unit="trial")
+    progress = bar.note
     say = _human_text(args.json)
     started = time.time()
     result: dict[str, Any]
     if args.figure == "fig6":
-        fig6 = ex.run_fig6(
-            out,
-            config,
-            conditions=chosen[0],
-            baselines=chosen[1],
-            model=args.model,
-            progress=progress,
-        )
+        with bar:
+            fig6 = ex.run_fig6(
+                out,
+                config,
+                sweep=sweep,
+                conditions=chosen[0],
+                baselines=chosen[1],
+                model=args.model,
+                progress=progress,
+                trials=bar,
+            )
         say(describe_fig6(fig6, out))
         result = fig6.to_dict()
     elif args.figure == "fig4":
@@ -156,6 +194,7 @@ def run(args: argparse.Namespace) -> int:
         fig7 = ex.run_fig7(
             out,
             config,
+            sweep=sweep,
             starts=args.starts,
             model=args.model,
             delta_mm=args.delta,
@@ -192,39 +231,89 @@ def _human_text(json_on_stdout: bool) -> Callable[[str], None]:
 
 
 def describe_fig6(result: Fig6Result, out_dir: Path) -> str:
-    """A short table of every condition and the targets, for the terminal."""
+    """A table of every condition with its 95 % intervals, the comparisons and the targets."""
+    seeds = result.seeds
     lines = [
-        f"{'condition':22s} {'15mm':>5s} {'30mm':>5s} {'steps':>6s} {'path':>6s} "
-        f"{'median':>7s} {'p90':>7s}"
+        f"{len(seeds)} seed{'s' * (len(seeds) > 1)} ({_seed_text(seeds)}) x "
+        f"{result.settings.pairs} pairs, {result.wall_s:.0f} s"
     ]
-    for group in (result.conditions, result.baselines):
-        for name, m in group.items():
+    if result.vary is not None:
+        for value, summary in result.vary.by_value.items():
+            lines.append(f"{result.vary.name} = {value}:")
+            lines += _condition_lines({**summary.conditions, **summary.baselines})
+    else:
+        lines += _condition_lines({**result.conditions, **result.baselines})
+        for c in result.comparisons:
+            low, high = c.success_difference_ci95
             lines.append(
-                f"{name:22s} {m.success_15mm:5.2f} {m.success_30mm:5.2f} "
-                f"{m.median_steps:6.1f} {m.path_ratio:6.3f} {m.median_error_mm:6.1f}mm "
-                f"{m.p90_error_mm:6.1f}mm"
+                f"{c.question}: {c.a} - {c.b} = {c.success_difference:+.2f} within 15 mm "
+                f"[{_num(low)}, {_num(high)}], McNemar p = {c.mcnemar_p:.3g} "
+                f"({c.only_a} vs {c.only_b} pairs only one succeeded)"
             )
     for t in result.targets:
         verdict = "met" if t.met else "MISSED"
-        lines.append(f"target {t.name} = {t.value:.3f} ({t.target}): {verdict}")
-    lines.append(f"wrote {out_dir / 'fig6.json'} and {out_dir / 'fig6.png'}")
+        low, high = t.ci95
+        lines.append(
+            f"target {t.name} = {t.value:.3f} [{_num(low)}, {_num(high)}], lowest seed "
+            f"{t.lowest_seed:.2f} ({t.target}): {verdict}"
+        )
+    lines.append(f"wrote {out_dir / 'fig6.json'}, {out_dir / result.trials} and the figures")
     return "\n".join(lines)
 
 
-def describe_fig7(result: Fig7Result, out_dir: Path) -> str:
-    """The light-following numbers in a few lines, for the terminal."""
-    o, m, plain = result.obstacles, result.moving_lamp, result.obstacles_without_avoidance
-    without = (
-        ""
-        if plain is None
-        else (
-            f" (without the proximity term: {plain.reach_share:.0%}, {plain.collisions} collisions)"
+def _condition_lines(stats: dict[str, Any]) -> list[str]:
+    lines = [
+        f"  {'condition':22s} {'within 15 mm':>19s} {'within 30 mm':>19s} {'steps':>6s} "
+        f"{'path':>6s} {'median':>7s}"
+    ]
+    for name, m in stats.items():
+        lines.append(
+            f"  {name:22s} {_share(m.success_15mm, m.success_15mm_ci95)} "
+            f"{_share(m.success_30mm, m.success_30mm_ci95)} {_num(m.median_steps, 6, 1)} "
+            f"{_num(m.path_ratio, 6, 3)} {m.median_error_mm:5.1f}mm"
         )
-    )
-    return (
-        f"light following: {o.reach_share:.0%} of {o.n} shadowed starts came within "
-        f"{o.reach_mm:g} mm of the lamp (median {o.median_steps} steps, "
-        f"{o.collisions} collisions){without}\nmoving lamp: mean distance "
-        f"{m.mean_distance_mm:.0f} mm ({m.mean_distance_second_half_mm:.0f} mm in the "
-        f"second half)\nwrote {out_dir / 'fig7.json'} and {out_dir / 'fig7.png'}"
-    )
+    return lines
+
+
+def _share(value: float, ci: list[float | None]) -> str:
+    return f"{value:5.2f} [{_num(ci[0])}, {_num(ci[1])}]".rjust(19)
+
+
+def _num(value: float | None, width: int = 4, digits: int = 2) -> str:
+    return ("-" if value is None else f"{value:.{digits}f}").rjust(width)
+
+
+def _seed_text(seeds: list[int]) -> str:
+    if len(seeds) > 2 and seeds == list(range(seeds[0], seeds[-1] + 1)):
+        return f"{seeds[0]}-{seeds[-1]}"
+    return ",".join(map(str, seeds))
+
+
+def describe_fig7(result: Fig7Result, out_dir: Path) -> str:
+    """The light-following numbers with their 95 % intervals, for the terminal."""
+    o, m, plain = result.obstacles, result.moving_lamp, result.obstacles_without_avoidance
+    seeds = result.seeds
+    lines = [
+        f"{len(seeds)} seed{'s' * (len(seeds) > 1)} ({_seed_text(seeds)}), "
+        f"{o.n // len(seeds)} shadowed starts each",
+        f"light following: {o.reach_share:.0%} [{_pct(o.reach_share_ci95)}] of {o.n} shadowed "
+        f"starts came within {result.reach_mm:g} mm of the lamp (median {_num(o.median_steps)} "
+        f"steps, {o.collisions} collisions)",
+    ]
+    if plain is not None and result.avoidance is not None:
+        a = result.avoidance
+        lines.append(
+            f"without the proximity term: {plain.reach_share:.0%} [{_pct(plain.reach_share_ci95)}]"
+            f", {plain.collisions} collisions; McNemar p = {a.mcnemar_p:.3g}"
+        )
+    lines += [
+        f"moving lamp: mean distance {m.mean_distance_mm:.0f} mm "
+        f"[{_num(m.mean_distance_mm_ci95[0], 0, 0)}, {_num(m.mean_distance_mm_ci95[1], 0, 0)}] "
+        f"({m.mean_distance_second_half_mm:.0f} mm in the second half)",
+        f"wrote {out_dir / 'fig7.json'}, {out_dir / result.trials} and {out_dir / 'fig7.png'}",
+    ]
+    return "\n".join(lines)
+
+
+def _pct(ci: list[float | None]) -> str:
+    return ", ".join("-" if v is None else f"{v:.0%}" for v in ci)

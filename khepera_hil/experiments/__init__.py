@@ -25,6 +25,7 @@ from khepera_hil.experiments.fig6 import (
     run_fig6,
 )
 from khepera_hil.experiments.fig7 import Fig7Result, fig7_world, run_fig7, shadowed_starts
+from khepera_hil.experiments.sweep import Sweep
 
 __all__ = [
     "BASELINES",
@@ -33,6 +34,7 @@ __all__ = [
     "ExperimentConfig",
     "Fig6Result",
     "Fig7Result",
+    "Sweep",
     "collect_and_train",
     "default_workers",
     "emulated",

@@ -9,7 +9,7 @@ from __future__ import annotations
 import os
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -57,6 +57,14 @@ class ExperimentConfig:
     """Realism preset (none, lab); None: lab under ``hil``, else the world's (none)."""
     time_scale: float = 1.0
     """With ``hil``: world, line, camera rate and latency run this many times faster."""
+    map_size: int = 6
+    """Side of the square EKM grid."""
+    camera_noise: float | None = None
+    """The synthetic camera's luminance noise in grey levels (None: the camera's default)."""
+    fix_every: int | None = None
+    """Steps between the fixes of the sporadic-fix conditions (None: each its own)."""
+    wheel_factor: float = 0.5
+    """The halved conditions' left wheel factor (the paper halves it)."""
 
     def __post_init__(self) -> None:
         if self.time_scale <= 0:
@@ -104,6 +112,8 @@ def emulated(
 
     w, h = config.camera_px
     camera = CameraConfig(width_px=w, height_px=h, seed=config.seed)
+    if config.camera_noise is not None:
+        camera = replace(camera, noise_sigma=config.camera_noise)
     realism = realism_named(config.realism_name)
     if config.hil:
         return hil_rig(
@@ -153,9 +163,16 @@ def fig6_world(
 
 
 def collect_and_train(
-    out_dir: Path, config: ExperimentConfig, progress: Progress | None = None
+    out_dir: Path,
+    config: ExperimentConfig,
+    progress: Progress | None = None,
+    *,
+    name: str = "collect",
 ) -> tuple[ExtendedKohonenMap, dict[str, Any]]:
-    """Learning by doing on the healthy emulated robot, then the 6x6 EKM: (ekm, model info)."""
+    """Learning by doing on the healthy emulated robot, then the EKM: (ekm, model info).
+
+    The collection is recorded as ``name`` when the config records.
+    """
     from khepera_hil.dataset import INPUT_COLUMNS, OUTPUT_COLUMNS, DatasetWriter, read_examples
     from khepera_hil.ekm import ExtendedKohonenMap
 
@@ -164,7 +181,7 @@ def collect_and_train(
     world = fig6_world(config.seed, config.speed_noise)
     t0 = time.perf_counter()
     report = every_tenth(progress, "collected")
-    rig = emulated(world, config, name="collect")
+    rig = emulated(world, config, name=name)
     with rig, DatasetWriter(data, overwrite=True) as writer:
         arena = (world.arena_w_mm, world.arena_h_mm)
         stats = collect(
@@ -175,12 +192,13 @@ def collect_and_train(
         )
     t1 = time.perf_counter()
     X, Y = read_examples(data)
+    side = config.map_size
     ekm = ExtendedKohonenMap(
-        6, 6, 2, 2, seed=config.seed, input_names=INPUT_COLUMNS, output_names=OUTPUT_COLUMNS
+        side, side, 2, 2, seed=config.seed, input_names=INPUT_COLUMNS, output_names=OUTPUT_COLUMNS
     ).fit(X, Y)
     ekm.save(out_dir / "model.npz")
     info = {
-        "grid": [6, 6],
+        "grid": [side, side],
         "examples": len(X),
         "discarded_frames": stats.discarded,
         "wall_recoveries": stats.recoveries,
@@ -191,7 +209,9 @@ def collect_and_train(
         "path": str(out_dir / "model.npz"),
     }
     if progress:
-        progress(f"trained 6x6 map on {len(X)} examples ({info['collect_s']} s to collect)")
+        progress(
+            f"trained {side}x{side} map on {len(X)} examples ({info['collect_s']} s to collect)"
+        )
     return ekm, info
 
 

@@ -2,7 +2,9 @@
 
 The conditions: camera, blind, a halved left wheel with camera or sporadic fixes, with
 adaptation; the baselines: the analytic inverse kinematics and the 2phi rule. Wheel ground
-speeds carry 3 % noise per wheel at each command.
+speeds carry 3 % noise per wheel at each command. Over several seeds (and values of one swept
+setting) every unit trains its own map and drives every condition; each trial is a row of the
+per-trial file, and the results pool them with 95 % intervals (:mod:`khepera_hil.summary`).
 """
 
 from __future__ import annotations
@@ -10,22 +12,14 @@ from __future__ import annotations
 import copy
 import json
 import math
-import multiprocessing
 import time
-from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from khepera_hil.control import (
-    AnalyticSteering,
-    EkmSteering,
-    GotoConfig,
-    SteeringKind,
-    goto,
-)
+from khepera_hil.control import AnalyticSteering, EkmSteering, GotoConfig, SteeringKind, goto
 from khepera_hil.experiments.common import (
     WALL_CLEARANCE_MM,
     ExperimentConfig,
@@ -35,14 +29,29 @@ from khepera_hil.experiments.common import (
     load_or_train,
     teleport,
 )
+from khepera_hil.experiments.sweep import (
+    Sweep,
+    TrainedMap,
+    Unit,
+    executor,
+    keep_map,
+    train_map,
+    trial_progress,
+    units,
+)
 from khepera_hil.robot import Point, Pose
+from khepera_hil.runners import Job, run_jobs
+from khepera_hil.summary import ConditionStats, PairedStats, SeedStats, Summary, summarise
+from khepera_hil.trials import Trial, write_rows
 
 if TYPE_CHECKING:
     from khepera_hil.control import StepRecord
     from khepera_hil.ekm import ExtendedKohonenMap
+    from khepera_hil.progress import Progress as TrialBar
     from khepera_hil.rig import EmulatedRig
 
 PAIR_DISTANCE_MM = (150.0, 600.0)
+TRIALS_FILE = "fig6_trials.csv"
 
 
 @dataclass(frozen=True)
@@ -54,6 +63,12 @@ class Condition:
     adapt: bool = False
     steering: SteeringKind = SteeringKind.EKM
     heading_rule: str = "phi"
+
+    def with_fix_every(self, every: int | None) -> Condition:
+        """The same condition with fixes every ``every`` steps if it takes sporadic fixes."""
+        if every is None or not self.mode.startswith("every:"):
+            return self
+        return replace(self, mode=f"every:{every}")
 
 
 CONDITIONS: dict[str, Condition] = {
@@ -70,11 +85,25 @@ BASELINES: dict[str, Condition] = {
     "camera_2phi": Condition("camera", heading_rule="2phi"),
     "halved_camera_2phi": Condition("camera", halved=True, heading_rule="2phi"),
 }
-TARGETS: tuple[tuple[str, str, str, float], ...] = (
-    ("conditions", "camera", "success_15mm", 0.97),
-    ("conditions", "blind", "success_30mm", 0.70),
-    ("conditions", "halved_camera", "success_15mm", 0.90),
-    ("conditions", "halved_adapt_every_5", "success_15mm", 0.90),
+
+
+@dataclass(frozen=True)
+class Target:
+    """An issue target on a pooled share: its value, its interval's lower bound, every seed."""
+
+    name: str
+    key: str
+    """success_15mm or success_30mm."""
+    value: float
+    lower: float | None = None
+    seed_floor: float | None = None
+
+
+TARGETS: tuple[Target, ...] = (
+    Target("camera", "success_15mm", 0.97, lower=0.95),
+    Target("blind", "success_30mm", 0.70, lower=0.65),
+    Target("halved_camera", "success_15mm", 0.90),
+    Target("halved_adapt_every_5", "success_15mm", 0.93, lower=0.90, seed_floor=0.85),
 )
 
 
@@ -92,42 +121,50 @@ class Run:
     fixes: int = 0
     adapt_switches: int = 0
     learned: int = 0
+    orbit_escapes: int = 0
+
+    @property
+    def path_mm(self) -> float:
+        return sum(a.distance_to(b) for a, b in zip(self.truth, self.truth[1:], strict=False))
 
     @property
     def path_ratio(self) -> float:
-        length = sum(a.distance_to(b) for a, b in zip(self.truth, self.truth[1:], strict=False))
-        return length / self.start.point.distance_to(self.target)
+        return self.path_mm / self.start.point.distance_to(self.target)
 
-
-@dataclass(frozen=True)
-class Metrics:
-    """The Figure 6 numbers of one condition."""
-
-    success_15mm: float
-    success_30mm: float
-    median_steps: float
-    path_ratio: float
-    median_error_mm: float
-    p90_error_mm: float
-    n: int
-
-
-@dataclass(frozen=True)
-class Details:
-    """Why runs ended, camera use and adaptation, for the notes."""
-
-    reasons: dict[str, int]
-    mean_fixes: float
-    adapt_switches: int
-    online_examples: int
+    def trial(self, unit: Unit, condition: str, pair: int) -> Trial:
+        """This run as a row of the per-trial file."""
+        s, t = self.start, self.target
+        return Trial(
+            seed=unit.seed,
+            condition=condition,
+            pair=pair,
+            start_x_mm=s.x_mm,
+            start_y_mm=s.y_mm,
+            start_theta_rad=s.theta_rad,
+            target_x_mm=t.x_mm,
+            target_y_mm=t.y_mm,
+            distance_mm=s.point.distance_to(t),
+            error_mm=self.error_mm,
+            steps=self.steps,
+            path_mm=self.path_mm,
+            fixes=self.fixes,
+            adaptations=self.adapt_switches,
+            online_examples=self.learned,
+            orbit_escapes=self.orbit_escapes,
+            reason=self.reason,
+            vary=unit.vary,
+            value=unit.value,
+        )
 
 
 @dataclass(frozen=True)
 class TargetCheck:
-    """One target of the issue, its measured value and whether it is met."""
+    """One target of the issue, its measured value and interval, and whether it is met."""
 
     name: str
     value: float
+    ci95: list[float | None]
+    lowest_seed: float
     target: str
     met: bool
 
@@ -146,17 +183,30 @@ class Fig6Settings:
     time_scale: float = 1.0
 
 
+@dataclass(frozen=True)
+class VaryResult:
+    """A ``--vary`` sweep: the setting, its values, and every value's summary."""
+
+    name: str
+    values: list[str]
+    by_value: dict[str, Summary]
+
+
 @dataclass
 class Fig6Result:
-    """Everything fig6.json holds."""
+    """Everything fig6.json holds: per condition pooled over ``seeds`` (with a ``--vary``
+    sweep, per value under ``vary.by_value`` instead), and the per-trial file's name."""
 
-    conditions: dict[str, Metrics]
-    baselines: dict[str, Metrics]
-    model: dict[str, Any]
-    seed: int
+    conditions: dict[str, ConditionStats]
+    baselines: dict[str, ConditionStats]
+    comparisons: list[PairedStats]
+    seeds: list[int]
+    trials: str
+    models: dict[str, dict[str, Any]]
     settings: Fig6Settings
-    details: dict[str, Details]
+    vary: VaryResult | None = None
     targets: list[TargetCheck] = field(default_factory=list)
+    wall_s: float = 0.0
 
     def to_dict(self) -> dict[str, Any]:
         """Plain data, in fig6.json's key order."""
@@ -168,7 +218,7 @@ def make_pairs(n: int, seed: int, arena_mm: tuple[float, float]) -> list[tuple[P
     rng = np.random.default_rng([seed, 6])
     w, h = arena_mm
     m = WALL_CLEARANCE_MM
-    pairs: list[tuple[Pose, Point]] = []
+    pairs = []
     while len(pairs) < n:
         start = Pose(rng.uniform(m, w - m), rng.uniform(m, h - m), rng.uniform(-math.pi, math.pi))
         target = Point(rng.uniform(m, w - m), rng.uniform(m, h - m))
@@ -188,12 +238,18 @@ def run_condition(
     name: str,
     condition: Condition,
     ekm: ExtendedKohonenMap,
-    pairs: list[tuple[Pose, Point]],
     config: ExperimentConfig,
-    progress: Progress | None = None,
+    run_name: str = "",
 ) -> list[Run]:
-    """Drive every pair in one condition, in order, on a fresh emulated robot."""
-    world = fig6_world(config.seed, config.speed_noise, condition.halved)
+    """Drive every pair of ``config.seed`` in one condition, in order, on a fresh robot.
+
+    The pairs run in sequence, so what adaptation learns carries over from pair to pair.
+    """
+    condition = condition.with_fix_every(config.fix_every)
+    world = fig6_world(config.seed, config.speed_noise)
+    pairs = make_pairs(config.pairs, config.seed, (world.arena_w_mm, world.arena_h_mm))
+    if condition.halved:
+        world = world.with_robot(wheel_factor=(config.wheel_factor, 1.0))
     steering = steering_for(condition, ekm)
     goto_config = GotoConfig(
         mode=condition.mode,
@@ -201,24 +257,9 @@ def run_condition(
         adapt=condition.adapt,
         heading_rule=condition.heading_rule,
     )
-    runs = []
-    t0 = time.perf_counter()
-    with emulated(world, config, name=f"fig6-{name}") as rig:
+    with emulated(world, config, name=run_name or f"fig6-{name}") as rig:
         steering.record_map(rig.recorder)
-        for start, target in pairs:
-            runs.append(_drive_pair(rig, steering, goto_config, start, target))
-    if progress:
-        progress(f"{describe_condition(name, runs)} ({time.perf_counter() - t0:.0f} s)")
-    return runs
-
-
-def describe_condition(name: str, runs: list[Run]) -> str:
-    """One progress line: a condition's success, median steps and path ratio."""
-    m = metrics(runs)
-    return (
-        f"{name}: success 15/30 mm {m.success_15mm:.2f}/{m.success_30mm:.2f}, "
-        f"median {m.median_steps:g} steps, path ratio {m.path_ratio:.3f}"
-    )
+        return [_drive_pair(rig, steering, goto_config, s, t) for s, t in pairs]
 
 
 def _drive_pair(
@@ -240,148 +281,213 @@ def _drive_pair(
     run.believed = [r.believed.point for r in result.records]
     if result.believed is not None:
         run.believed.append(result.believed.point)
-    run.steps, run.reason, run.fixes = result.steps, result.reason, result.fixes
+    run.steps, run.reason, run.fixes = result.steps, str(result.reason), result.fixes
     run.adapt_switches, run.learned = result.adapt_switches, result.learned
+    run.orbit_escapes = result.guard_steps
     run.error_mm = world.pose().point.distance_to(target)
     return run
-
-
-def metrics(runs: list[Run]) -> Metrics:
-    """The Figure 6 numbers: success within 15/30 mm, median steps and path ratio, errors."""
-    err = np.array([r.error_mm for r in runs])
-    return Metrics(
-        success_15mm=float(np.mean(err < 15.0)),
-        success_30mm=float(np.mean(err < 30.0)),
-        median_steps=float(np.median([r.steps for r in runs])),
-        path_ratio=float(np.median([r.path_ratio for r in runs])),
-        median_error_mm=float(np.median(err)),
-        p90_error_mm=float(np.percentile(err, 90)),
-        n=len(runs),
-    )
-
-
-def details(runs: list[Run]) -> Details:
-    """Why runs ended, camera use and adaptation, for the notes."""
-    reasons: dict[str, int] = {}
-    for r in runs:
-        reasons[r.reason] = reasons.get(r.reason, 0) + 1
-    return Details(
-        reasons=reasons,
-        mean_fixes=float(np.mean([r.fixes for r in runs])),
-        adapt_switches=int(sum(r.adapt_switches for r in runs)),
-        online_examples=int(sum(r.learned for r in runs)),
-    )
 
 
 def run_fig6(
     out_dir: str | Path,
     config: ExperimentConfig | None = None,
     *,
+    sweep: Sweep | None = None,
     conditions: dict[str, Condition] | None = None,
     baselines: dict[str, Condition] | None = None,
     ekm: ExtendedKohonenMap | None = None,
     model_info: dict[str, Any] | None = None,
     model: str | Path | None = None,
     progress: Progress | None = None,
+    trials: TrialBar | None = None,
 ) -> Fig6Result:
-    """Figure 6: every condition over the same seeded pairs; writes fig6.json and fig6.png.
+    """Figure 6 on every seed (and swept value): fig6.json, the per-trial file, the figures.
 
-    The map is ``ekm``, else the one in ``model``, else collected and trained afresh."""
-    from khepera_hil.plots import plot_fig6
-
+    Each unit collects and trains its own map unless ``ekm`` or a ``model`` file is given
+    (then every unit uses it).
+    ``trials`` shows the trials done, of all, and the time left.
+    """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     c = config or ExperimentConfig()
-    if ekm is None:
-        ekm, model_info = load_or_train(out, c, model, progress, reuse=False)
-    world = fig6_world(c.seed)
-    arena = (world.arena_w_mm, world.arena_h_mm)
+    sw = sweep or Sweep(seeds=(c.seed,))
+    if ekm is None and model is not None:
+        ekm, model_info = load_or_train(out, c, model, progress)
     todo = CONDITIONS if conditions is None else conditions
     todo_base = BASELINES if baselines is None else baselines
-    all_runs = _run_all(
-        {**todo, **todo_base},
-        ekm,
-        make_pairs(c.pairs, c.seed, arena),
-        c,
-        progress,
-    )
-    result = Fig6Result(
-        conditions={n: metrics(all_runs[n]) for n in todo},
-        baselines={n: metrics(all_runs[n]) for n in todo_base},
-        model=model_info or {},
-        seed=c.seed,
-        settings=Fig6Settings(
-            pairs=c.pairs,
-            max_steps=c.max_steps,
-            speed_noise=c.speed_noise,
-            camera_px=list(c.camera_px),
-            arrival_mm=GotoConfig().arrival_mm,
-            dt_s=GotoConfig().dt_s,
-            path="hil" if c.hil else "simulated",
-            realism=c.realism_name,
-            time_scale=c.time_scale,
-        ),
-        details={n: details(r) for n, r in all_runs.items()},
-    )
-    result.targets = check_targets(result)
+    named = {**todo, **todo_base}
+    plan = units(c, sw)
+    t0 = time.perf_counter()
+    jobs = [_unit_job(u, named, ekm, progress) for u in plan]
+    with executor(sw, c.workers) as ex:
+        done = run_jobs(ex, jobs, len(jobs) * len(named) * c.pairs, trial_progress(trials))
+    runs = {(u.name, n): done[(u.name, n)] for u in plan for n in named}
+    rows = [r.trial(u, n, i) for u in plan for n in named for i, r in enumerate(runs[u.name, n])]
+    write_rows(out / TRIALS_FILE, rows)
+    if ekm is not None:
+        models = {u.name: model_info or {} for u in plan}
+    else:
+        models = {u.name: keep_map(done[u.name], u.directory(out)) for u in plan}
+    result = _result(rows, sw, list(todo), list(todo_base), models, c)
+    result.wall_s = round(time.perf_counter() - t0, 1)
     (out / "fig6.json").write_text(json.dumps(result.to_dict(), indent=2))
-    shown = {n: metrics(r) for n, r in all_runs.items()}
-    plot_fig6(all_runs, shown, out / "fig6.png", arena_mm=arena)
+    _draw(out, result, rows, {n: runs[plan[0].name, n] for n in named}, plan[0], named)
     return result
 
 
-def _run_all(
+def _unit_job(
+    unit: Unit,
     named: dict[str, Condition],
-    ekm: ExtendedKohonenMap,
-    pairs: list[tuple[Pose, Point]],
-    config: ExperimentConfig,
+    ekm: ExtendedKohonenMap | None,
     progress: Progress | None,
-) -> dict[str, list[Run]]:
-    if config.workers <= 1 or len(named) < 2:
-        return {
-            n: run_condition(n, cond, ekm, pairs, config, progress) for n, cond in named.items()
-        }
-    spawn = multiprocessing.get_context("spawn")  # no fork under OpenCV's threads
-    with ProcessPoolExecutor(
-        max_workers=config.workers, mp_context=spawn, initializer=_one_opencv_thread
-    ) as pool:
-        futures = {
-            n: pool.submit(run_condition, n, cond, ekm, pairs, config, None)
+) -> Job:
+    """Train the unit's map (unless one is given), then drive every condition with it."""
+
+    def drive(map_: ExtendedKohonenMap) -> list[Job]:
+        return [
+            Job(
+                (unit.name, n),
+                run_condition,
+                (n, cond, map_, unit.config, unit.run_name(f"fig6-{n}")),
+                unit.config.pairs,
+            )
             for n, cond in named.items()
+        ]
+
+    if ekm is not None:
+        return Job(unit.name, _given, (ekm,), then=drive)
+
+    def trained(t: TrainedMap) -> list[Job]:
+        if progress:
+            q = t.info["quality"]
+            progress(
+                f"{unit.name}: map trained on {t.info['examples']} examples "
+                f"({t.info['collect_s']:.0f} s to collect, forward RMSE "
+                f"{q['forward_rmse'][0]:.3f} rad, {q['forward_rmse'][1]:.2f} mm)"
+            )
+        return drive(t.ekm)
+
+    return Job(unit.name, train_map, (unit.config, unit.run_name("collect")), then=trained)
+
+
+def _given(ekm: ExtendedKohonenMap) -> ExtendedKohonenMap:
+    return ekm
+
+
+def _draw(
+    out: Path,
+    result: Fig6Result,
+    trials: list[Trial],
+    first: dict[str, list[Run]],
+    unit: Unit,
+    named: dict[str, Condition],
+) -> None:
+    """fig6.png (typical pairs of the first unit), the success and error figures, and for a
+    --vary sweep its learning curve."""
+    from khepera_hil.plots import plot_fig6
+    from khepera_hil.sweep import VARIABLES
+    from khepera_hil.sweep_plots import plot_error_vs_distance, plot_learning_curve, plot_success
+
+    world = fig6_world(unit.seed)
+    arena = (world.arena_w_mm, world.arena_h_mm)
+    n = len(result.seeds)
+    scope = f"{n} seed{'s' * (n > 1)} x {result.settings.pairs} pairs"
+    if result.vary is not None:
+        v = result.vary
+        stats = {**v.by_value[unit.value].conditions, **v.by_value[unit.value].baselines}
+        plot_fig6(first, stats, out / "fig6.png", seed=unit.seed, arena_mm=arena)
+        plot_learning_curve(
+            v.by_value,
+            v.name,
+            VARIABLES[v.name].meaning,
+            out / f"fig6_vary_{v.name}.png",
+            title=f"success against {v.name} ({scope} per value)",
+        )
+        return
+    stats = {**result.conditions, **result.baselines}
+    plot_fig6(first, stats, out / "fig6.png", seed=unit.seed, arena_mm=arena)
+    plot_success(stats, out / "fig6_success.png", title=f"Figure 6 success ({scope})")
+    plot_error_vs_distance(
+        trials, out / "fig6_error.png", list(named), title=f"final error ({scope})"
+    )
+
+
+def _result(
+    trials: list[Trial],
+    sweep: Sweep,
+    conditions: list[str],
+    baselines: list[str],
+    models: dict[str, dict[str, Any]],
+    c: ExperimentConfig,
+) -> Fig6Result:
+    settings = Fig6Settings(
+        pairs=c.pairs,
+        max_steps=c.max_steps,
+        speed_noise=c.speed_noise,
+        camera_px=list(c.camera_px),
+        arrival_mm=GotoConfig().arrival_mm,
+        dt_s=GotoConfig().dt_s,
+        path="hil" if c.hil else "simulated",
+        realism=c.realism_name,
+        time_scale=c.time_scale,
+    )
+    seeds = list(sweep.seeds)
+    if sweep.vary is not None:
+        labels = list(sweep.vary.labels())
+        by_value = {
+            v: summarise([t for t in trials if t.value == v], conditions, baselines) for v in labels
         }
-        out = {}
-        for n, f in futures.items():
-            out[n] = f.result()
-            if progress:
-                progress(describe_condition(n, out[n]))
-        return out
-
-
-def _one_opencv_thread() -> None:
-    """Worker processes already share the cores; OpenCV's own threads only contend."""
-    import cv2
-
-    cv2.setNumThreads(1)
+        vary = VaryResult(sweep.vary.name, labels, by_value)
+        return Fig6Result({}, {}, [], seeds, TRIALS_FILE, models, settings, vary=vary)
+    s = summarise(trials, conditions, baselines)
+    result = Fig6Result(
+        s.conditions, s.baselines, s.comparisons, seeds, TRIALS_FILE, models, settings
+    )
+    result.targets = check_targets(result)
+    return result
 
 
 def check_targets(result: Fig6Result) -> list[TargetCheck]:
-    """Each issue target with its measured value and whether it is met."""
-    groups = {"conditions": result.conditions, "baselines": result.baselines}
+    """Each issue target on the pooled share, its interval's lower bound and every seed."""
     checks = []
-    for group, name, key, goal in TARGETS:
-        m = groups[group].get(name)
-        if m is not None:
-            value = asdict(m)[key]
-            checks.append(TargetCheck(f"{name}.{key}", value, f">= {goal}", bool(value >= goal)))
+    for t in TARGETS:
+        stats = result.conditions.get(t.name)
+        if stats is None:
+            continue
+        near = t.key == "success_30mm"
+        value, ci = _share(stats, near), _share_interval(stats, near)
+        lowest = min(_share(s, near) for s in stats.per_seed.values())
+        wanted, met = [f">= {t.value}"], value >= t.value
+        if t.lower is not None:
+            wanted.append(f"95 % CI lower bound >= {t.lower}")
+            met = met and ci[0] is not None and ci[0] >= t.lower
+        if t.seed_floor is not None:
+            wanted.append(f"no seed below {t.seed_floor}")
+            met = met and lowest >= t.seed_floor
+        checks.append(
+            TargetCheck(f"{t.name}.{t.key}", value, ci, lowest, ", ".join(wanted), bool(met))
+        )
     camera, analytic = result.conditions.get("camera"), result.baselines.get("analytic")
-    if camera is not None and analytic is not None:
-        ekm_ratio, ana_ratio = camera.path_ratio, analytic.path_ratio
+    if camera and analytic and camera.path_ratio is not None and analytic.path_ratio is not None:
+        limit = analytic.path_ratio + 0.05
+        ratios = [s.path_ratio for s in camera.per_seed.values() if s.path_ratio is not None]
         checks.append(
             TargetCheck(
                 "camera.path_ratio",
-                ekm_ratio,
-                f"<= analytic + 0.05 = {ana_ratio + 0.05:.3f}",
-                bool(ekm_ratio <= ana_ratio + 0.05),
+                camera.path_ratio,
+                camera.path_ratio_ci95,
+                min(ratios),
+                f"<= analytic + 0.05 = {limit:.3f}",
+                bool(camera.path_ratio <= limit),
             )
         )
     return checks
+
+
+def _share(stats: SeedStats, near: bool) -> float:
+    """A condition's (or a seed's) share within 30 mm if ``near``, else within 15 mm."""
+    return stats.success_30mm if near else stats.success_15mm
+
+
+def _share_interval(stats: ConditionStats, near: bool) -> list[float | None]:
+    return stats.success_30mm_ci95 if near else stats.success_15mm_ci95

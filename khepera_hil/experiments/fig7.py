@@ -21,7 +21,12 @@ from khepera_hil.experiments.common import (
     load_or_train,
     teleport,
 )
+from khepera_hil.experiments.sweep import Sweep, Unit, executor, keep_map, train_map, units
 from khepera_hil.robot import Point, Pose
+from khepera_hil.runners import Job, run_jobs
+from khepera_hil.stats import bootstrap_interval
+from khepera_hil.summary import FollowComparison, FollowStats, compare_follow, follow_summary
+from khepera_hil.trials import FollowTrial, write_rows
 
 if TYPE_CHECKING:
     from khepera_hil.ekm import ExtendedKohonenMap
@@ -29,24 +34,12 @@ if TYPE_CHECKING:
     from sim.world_config import WorldConfig
 
 LAMP_REACH_MM = 60.0
-
-
-@dataclass(frozen=True)
-class ShadowedStats:
-    """Light following from shadowed starts: share reaching the lamp, steps, collisions."""
-
-    reach_share: float
-    median_steps: float | None
-    collisions: int
-    starts_with_collision: int
-    n: int
-    reach_mm: float
-    max_steps: int | None
+TRIALS_FILE = "fig7_trials.csv"
 
 
 @dataclass(frozen=True)
 class MovingLampStats:
-    """Following a lamp that moves: how close the robot stays."""
+    """Following a lamp that moves: how close the robot stays (one seed)."""
 
     mean_distance_mm: float
     mean_distance_second_half_mm: float
@@ -55,23 +48,46 @@ class MovingLampStats:
     collisions: int
 
 
+@dataclass(frozen=True)
+class MovingLampSummary(MovingLampStats):
+    """The moving lamp over every seed: seed means, a bootstrap interval over seeds, per seed."""
+
+    mean_distance_mm_ci95: list[float | None]
+    per_seed: dict[str, MovingLampStats]
+
+
 @dataclass
 class Fig7Result:
-    """Everything fig7.json holds (``obstacles_without_avoidance`` only with avoidance on)."""
+    """Everything fig7.json holds, pooled over ``seeds`` (``obstacles_without_avoidance`` and
+    the comparison only with avoidance on); one row per start in the ``trials`` file."""
 
-    obstacles: ShadowedStats
-    moving_lamp: MovingLampStats
-    obstacles_without_avoidance: ShadowedStats | None
+    obstacles: FollowStats
+    moving_lamp: MovingLampSummary
+    obstacles_without_avoidance: FollowStats | None
+    avoidance: FollowComparison | None
     delta_mm: float
     avoid_proximity: int
-    seed: int
+    reach_mm: float
+    max_steps: int
+    seeds: list[int]
+    trials: str
 
     def to_dict(self) -> dict[str, Any]:
         """Plain data, in fig7.json's key order."""
         d = asdict(self)
         if self.obstacles_without_avoidance is None:
-            del d["obstacles_without_avoidance"]
+            del d["obstacles_without_avoidance"], d["avoidance"]
         return d
+
+
+@dataclass(frozen=True)
+class FollowRuns:
+    """What one seed's light following gives: a row per start, the lamp chase, paths to draw."""
+
+    rows: list[FollowTrial]
+    moving: MovingLampStats
+    paths: list[list[Point]]
+    moving_path: list[tuple[Point, Point]]
 
 
 def fig7_world(
@@ -109,6 +125,7 @@ def run_fig7(
     out_dir: str | Path,
     config: ExperimentConfig | None = None,
     *,
+    sweep: Sweep | None = None,
     starts: int = 20,
     model: str | Path | None = None,
     ekm: ExtendedKohonenMap | None = None,
@@ -117,35 +134,122 @@ def run_fig7(
     avoid_proximity: int = AVOID_PROXIMITY,
     progress: Progress | None = None,
 ) -> Fig7Result:
-    """Figure 7: light following around obstacles (share reaching 60 mm), and a moving lamp."""
+    """Figure 7 on every seed (and swept value): light following around obstacles (share
+    reaching 60 mm, with and without avoidance) and after a moving lamp.
+
+    A given ``ekm`` or ``model`` serves every unit; otherwise each unit trains its own (one
+    unit reuses ``out_dir/model.npz`` when it is there).
+    """
     from khepera_hil.plots import plot_fig7
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     c = config or ExperimentConfig()
-    if ekm is None:
+    sw = sweep or Sweep(seeds=(c.seed,))
+    plan = units(c, sw)
+    if ekm is None and (model is not None or (sw.single and (out / "model.npz").exists())):
         ekm, _ = load_or_train(out, c, model, progress)
     follow = FollowConfig(delta_mm=delta_mm, max_steps=max_steps, avoid_proximity=avoid_proximity)
-    world = fig7_world(c.seed, c.speed_noise)
-    begin = shadowed_starts(world, starts, c.seed)
-    shadowed, paths = _shadowed_runs(world, ekm, follow, begin, c, "fig7-obstacles")
-    moving, moving_path = _moving_lamp(ekm, follow, c)
-    plain = None
-    if avoid_proximity:
-        plain, _ = _shadowed_runs(
-            world, ekm, replace(follow, avoid_proximity=0), begin, c, "fig7-obstacles-no-avoid"
-        )
-    result = Fig7Result(shadowed, moving, plain, delta_mm, avoid_proximity, c.seed)
+    jobs = [_unit_job(u, ekm, follow, starts) for u in plan]
+    with executor(sw, c.workers) as ex:
+        done = run_jobs(ex, jobs, len(jobs) * starts)
+    if ekm is None:
+        for u in plan:
+            keep_map(done[u.name], u.directory(out))
+    runs: dict[str, FollowRuns] = {u.name: done[(u.name, "follow")] for u in plan}
+    rows = [r for u in plan for r in runs[u.name].rows]
+    write_rows(out / TRIALS_FILE, rows)
+    result = _result(rows, [runs[u.name].moving for u in plan], plan, follow, sw)
     (out / "fig7.json").write_text(json.dumps(result.to_dict(), indent=2))
-    plot_fig7(world, paths, moving_path, out / "fig7.png")
+    first = runs[plan[0].name]
+    world = fig7_world(plan[0].seed, c.speed_noise)
+    plot_fig7(world, first.paths, first.moving_path, out / "fig7.png")
     if progress:
         o = result.obstacles
         progress(
             f"fig7: {o.reach_share:.2f} of {o.n} shadowed starts reach the lamp, "
             f"median {o.median_steps} steps, {o.collisions} collisions; moving lamp "
-            f"mean distance {moving.mean_distance_mm:.0f} mm"
+            f"mean distance {result.moving_lamp.mean_distance_mm:.0f} mm"
         )
     return result
+
+
+def _unit_job(unit: Unit, ekm: ExtendedKohonenMap | None, follow: FollowConfig, starts: int) -> Job:
+    """Train the unit's map (unless one is given), then run its light following."""
+
+    def drive(map_: ExtendedKohonenMap) -> list[Job]:
+        args = (map_, unit, follow, starts)
+        return [Job((unit.name, "follow"), follow_unit, args, trials=starts)]
+
+    if ekm is not None:
+        return Job(unit.name, _given, (ekm,), then=drive)
+    return Job(
+        unit.name, train_map, (unit.config, unit.run_name("collect")), then=lambda t: drive(t.ekm)
+    )
+
+
+def _given(ekm: ExtendedKohonenMap) -> ExtendedKohonenMap:
+    return ekm
+
+
+def follow_unit(
+    ekm: ExtendedKohonenMap, unit: Unit, follow: FollowConfig, starts: int
+) -> FollowRuns:
+    """One unit's light following: from shadowed starts (with and without the proximity
+    term) and after the moving lamp."""
+    c = unit.config
+    world = fig7_world(c.seed, c.speed_noise)
+    begin = shadowed_starts(world, starts, c.seed)
+    rows, paths = _shadowed_runs(
+        world, ekm, follow, begin, unit, "obstacles", unit.run_name("fig7-obstacles")
+    )
+    if follow.avoid_proximity:
+        plain = replace(follow, avoid_proximity=0)
+        name = unit.run_name("fig7-obstacles-no-avoid")
+        more, _ = _shadowed_runs(
+            world, ekm, plain, begin, unit, "obstacles_without_avoidance", name
+        )
+        rows += more
+    moving, moving_path = _moving_lamp(ekm, follow, c, unit.run_name("fig7-moving-lamp"))
+    return FollowRuns(rows, moving, paths, moving_path)
+
+
+def _result(
+    rows: list[FollowTrial],
+    moving: list[MovingLampStats],
+    plan: list[Unit],
+    follow: FollowConfig,
+    sweep: Sweep,
+) -> Fig7Result:
+    shadowed = [r for r in rows if r.part == "obstacles"]
+    plain = [r for r in rows if r.part == "obstacles_without_avoidance"]
+    means = [m.mean_distance_mm for m in moving]
+    second = [m.mean_distance_second_half_mm for m in moving]
+    lamp = MovingLampSummary(
+        mean_distance_mm=float(np.mean(means)),
+        mean_distance_second_half_mm=float(np.mean(second)),
+        steps=moving[0].steps,
+        lamp_speed_mm_s=moving[0].lamp_speed_mm_s,
+        collisions=int(sum(m.collisions for m in moving)),
+        mean_distance_mm_ci95=[_finite(v) for v in bootstrap_interval(means, np.mean)],
+        per_seed={u.name: m for u, m in zip(plan, moving, strict=True)},
+    )
+    return Fig7Result(
+        obstacles=follow_summary(shadowed),
+        moving_lamp=lamp,
+        obstacles_without_avoidance=follow_summary(plain) if plain else None,
+        avoidance=compare_follow(shadowed, plain, "avoidance vs none") if plain else None,
+        delta_mm=follow.delta_mm,
+        avoid_proximity=follow.avoid_proximity,
+        reach_mm=LAMP_REACH_MM,
+        max_steps=follow.max_steps,
+        seeds=list(sweep.seeds),
+        trials=TRIALS_FILE,
+    )
+
+
+def _finite(value: float) -> float | None:
+    return None if math.isnan(value) else round(value, 2)
 
 
 def _shadowed_runs(
@@ -153,29 +257,34 @@ def _shadowed_runs(
     ekm: ExtendedKohonenMap,
     follow: FollowConfig,
     starts: list[Pose],
-    c: ExperimentConfig,
+    unit: Unit,
+    part: str,
     name: str,
-) -> tuple[ShadowedStats, list[list[Point]]]:
-    """Light following from each start: share reaching the lamp, steps, collisions; paths."""
-    paths, steps, collisions = [], [], []
-    with emulated(world, c, name=name) as rig:
+) -> tuple[list[FollowTrial], list[list[Point]]]:
+    """Light following from each start: a row per start (reached, steps, collisions); paths."""
+    paths, rows = [], []
+    budget = follow.max_steps if follow.max_steps is not None else 0
+    with emulated(world, unit.config, name=name) as rig:
         rig.recorder.log_ekm_map(ekm)
-        for start in starts:
+        for i, start in enumerate(starts):
             path, reached, hits = _follow_from(rig, ekm, follow, start)
             paths.append(path)
-            steps.append(reached)
-            collisions.append(hits)
-    done = [s for s in steps if s is not None]
-    stats = ShadowedStats(
-        reach_share=len(done) / len(steps),
-        median_steps=float(np.median(done)) if done else None,
-        collisions=int(sum(collisions)),
-        starts_with_collision=int(sum(1 for h in collisions if h)),
-        n=len(steps),
-        reach_mm=LAMP_REACH_MM,
-        max_steps=follow.max_steps,
-    )
-    return stats, paths
+            rows.append(
+                FollowTrial(
+                    seed=unit.seed,
+                    part=part,
+                    start=i,
+                    start_x_mm=start.x_mm,
+                    start_y_mm=start.y_mm,
+                    start_theta_rad=start.theta_rad,
+                    reached=reached is not None,
+                    steps=budget if reached is None else reached,
+                    collisions=hits,
+                    vary=unit.vary,
+                    value=unit.value,
+                )
+            )
+    return rows, paths
 
 
 def _follow_from(
@@ -202,12 +311,12 @@ def _follow_from(
 
 
 def _moving_lamp(
-    ekm: ExtendedKohonenMap, follow: FollowConfig, c: ExperimentConfig
+    ekm: ExtendedKohonenMap, follow: FollowConfig, c: ExperimentConfig, name: str
 ) -> tuple[MovingLampStats, list[tuple[Point, Point]]]:
     world = fig7_world(c.seed, c.speed_noise, moving=True)
     distances: list[float] = []
     path: list[tuple[Point, Point]] = []
-    with emulated(world, c, name="fig7-moving-lamp") as rig:
+    with emulated(world, c, name=name) as rig:
         rig.recorder.log_ekm_map(ekm)
 
         def on_step(step: int) -> bool:

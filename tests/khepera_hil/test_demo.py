@@ -22,7 +22,7 @@ def test_small_demo_writes_every_result_and_readable_recordings(tmp_path, capsys
         assert name in printed
     fig6 = json.loads((out / "fig6.json").read_text())
     assert set(fig6["conditions"]) >= {"camera", "blind", "halved_camera", "halved_adapt_every_5"}
-    assert fig6["model"]["examples"] == 80
+    assert fig6["models"]["seed0"]["examples"] == 80 and fig6["seeds"] == [0]
 
     recordings = sorted((out / "recordings").glob("*.rrd"))
     assert {p.stem for p in recordings} >= {"collect", "fig6-camera", "fig7-obstacles"}

@@ -13,7 +13,10 @@ import pytest
 from khepera_hil import experiments as ex
 from khepera_hil.cli import main
 from khepera_hil.control import EkmSteering, GotoConfig, goto
+from khepera_hil.ekm import ExtendedKohonenMap
 from khepera_hil.robot import Point, Pose
+from khepera_hil.sweep import parse_vary
+from khepera_hil.trials import FollowTrial, Trial, read_rows
 
 SMALL = ex.ExperimentConfig(examples=250, camera_px=(800, 450), workers=1)
 KEYS = {
@@ -54,24 +57,31 @@ def test_pairs_respect_walls_and_distances():
 def test_fig6_writes_the_schema_and_the_camera_gets_there(fig6):
     out, _ = fig6
     stored = json.loads((out / "fig6.json").read_text())
-    assert stored["seed"] == 1 and set(stored) >= {"conditions", "baselines", "model", "seed"}
+    assert stored["seeds"] == [1] and stored["trials"] == "fig6_trials.csv"
     assert set(stored["conditions"]) == {"camera", "blind", "halved_adapt_every_5"}
     for group in ("conditions", "baselines"):
         for m in stored[group].values():
-            assert set(m) == KEYS and m["n"] == 4
+            assert set(m) >= KEYS | {"success_15mm_ci95", "success_30mm_ci95", "per_seed"}
+            assert m["n"] == 4 and set(m["per_seed"]) == {"1"}
+            low, high = m["success_15mm_ci95"]
+            assert low <= m["success_15mm"] <= high
     camera = stored["conditions"]["camera"]
     assert camera["success_15mm"] >= 0.75 and camera["median_error_mm"] < 10.0
     assert 1.0 <= camera["path_ratio"] < 1.3
-    assert stored["model"]["examples"] == 250
-    assert (out / "fig6.png").stat().st_size > 10_000
+    assert stored["models"]["seed1"]["examples"] == 250
+    with open(out / "fig6_trials.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 4 * 4 and {r["seed"] for r in rows} == {"1"}
+    for name in ("fig6.png", "fig6_success.png", "fig6_error.png"):
+        assert (out / name).stat().st_size > 10_000
     assert (out / "model.npz").exists() and (out / "examples.csv").exists()
 
 
 def test_adaptation_switches_on_for_the_halved_wheel(fig6):
     _, result = fig6
-    d = result.details["halved_adapt_every_5"]
-    assert d.adapt_switches >= 1 and d.online_examples >= 3
-    assert result.details["camera"].adapt_switches == 0
+    adapted = result.conditions["halved_adapt_every_5"]
+    assert adapted.adaptations >= 1 and adapted.online_examples >= 3
+    assert result.conditions["camera"].adaptations == 0
 
 
 def test_goto_modes_on_the_emulator(fig6):
@@ -103,6 +113,28 @@ def test_fig4_and_fig7_reuse_the_model(fig6, tmp_path):
     assert math.isfinite(result.moving_lamp.mean_distance_mm)
     assert json.loads((tmp_path / "fig7.json").read_text())["obstacles"] == asdict(o)
     assert (tmp_path / "fig7.png").exists()
+    rows = read_rows(tmp_path / "fig7_trials.csv", FollowTrial)
+    assert [(r.part, r.start) for r in rows] == [
+        *(("obstacles", i) for i in range(3)),
+        *(("obstacles_without_avoidance", i) for i in range(3)),
+    ]
+    assert o.reach_share == pytest.approx(np.mean([r.reached for r in rows[:3]]))
+    assert result.avoidance is not None and result.avoidance.starts == 3
+
+
+def test_fig7_over_seeds_pools_the_starts_of_every_seed(fig6, tmp_path):
+    model = fig6[0] / "model.npz"
+    sweep = ex.Sweep(seeds=(0, 5))
+    result = ex.run_fig7(
+        tmp_path, SMALL, sweep=sweep, starts=2, model=model, max_steps=60, avoid_proximity=0
+    )
+    rows = read_rows(tmp_path / "fig7_trials.csv", FollowTrial)
+    assert sorted((r.seed, r.start) for r in rows) == [(0, 0), (0, 1), (5, 0), (5, 1)]
+    o = result.obstacles
+    assert o.n == 4 and set(o.per_seed) == {"0", "5"}
+    assert o.reach_share == pytest.approx(np.mean(list(o.per_seed.values())))
+    assert set(result.moving_lamp.per_seed) == {"seed0", "seed5"}
+    assert result.obstacles_without_avoidance is None and result.seeds == [0, 5]
 
 
 def test_shadowed_starts_cannot_see_the_lamp():
@@ -299,3 +331,89 @@ x_mm = 200
 y_mm = 375
 theta_deg = 0
 """
+
+
+TINY = replace(SMALL, pairs=2, examples=40, max_steps=60)
+TWO = {n: ex.CONDITIONS[n] for n in ("camera", "halved_adapt_every_5")}
+
+
+def _rows(out):
+    return read_rows(out / "fig6_trials.csv", Trial)
+
+
+def test_a_seed_sweep_pools_what_each_seed_gives_alone(fig6, tmp_path):
+    ekm = ExtendedKohonenMap.load(fig6[0] / "model.npz")
+    kw = {"conditions": TWO, "baselines": {}, "ekm": ekm}
+    swept = ex.run_fig6(tmp_path / "both", TINY, sweep=ex.Sweep(seeds=(1, 2)), **kw)
+    alone = {s: ex.run_fig6(tmp_path / f"s{s}", replace(TINY, seed=s), **kw) for s in (1, 2)}
+    assert _rows(tmp_path / "both") == _rows(tmp_path / "s1") + _rows(tmp_path / "s2")
+    for name, pooled in swept.conditions.items():
+        per_seed = [alone[s].conditions[name] for s in (1, 2)]
+        assert pooled.success_15mm == pytest.approx(np.mean([m.success_15mm for m in per_seed]))
+        assert pooled.success_30mm == pytest.approx(np.mean([m.success_30mm for m in per_seed]))
+        assert pooled.per_seed["2"].success_15mm == per_seed[1].success_15mm
+        assert pooled.n == 4
+    assert swept.seeds == [1, 2] and swept.comparisons == []  # halved_every_5 was not run
+
+
+def test_local_and_dask_runs_give_identical_trials(tmp_path):
+    from distributed import LocalCluster
+
+    sweep = ex.Sweep(seeds=(0, 1))
+    kw = {"conditions": {"camera": ex.CONDITIONS["camera"]}, "baselines": {}}
+    local = ex.run_fig6(tmp_path / "local", TINY, sweep=sweep, **kw)
+    with LocalCluster(
+        n_workers=1, threads_per_worker=2, processes=False, dashboard_address=None
+    ) as cluster:
+        dask = ex.run_fig6(tmp_path / "dask", TINY, sweep=replace(sweep, dask=cluster), **kw)
+    rows = _rows(tmp_path / "local")
+    assert len(rows) == 2 * 2 and rows == _rows(tmp_path / "dask")
+    assert local.conditions == dask.conditions
+    for seed in (0, 1):
+        maps = [
+            ExtendedKohonenMap.load(d / "models" / f"seed{seed}" / "model.npz")
+            for d in (tmp_path / "local", tmp_path / "dask")
+        ]
+        assert np.array_equal(maps[0].fan_out, maps[1].fan_out)
+
+
+def test_a_vary_sweep_writes_a_row_per_value_per_seed(fig6, tmp_path):
+    ekm = ExtendedKohonenMap.load(fig6[0] / "model.npz")
+    sweep = ex.Sweep(seeds=(0, 3), vary=parse_vary("wheel_factor=0.5,0.8"))
+    halved = {"halved_camera": ex.CONDITIONS["halved_camera"]}
+    result = ex.run_fig6(
+        tmp_path, replace(TINY, pairs=1), sweep=sweep, conditions=halved, baselines={}, ekm=ekm
+    )
+    rows = _rows(tmp_path)
+    assert sorted((r.value, r.seed) for r in rows) == [
+        ("0.5", 0),
+        ("0.5", 3),
+        ("0.8", 0),
+        ("0.8", 3),
+    ]
+    assert {r.vary for r in rows} == {"wheel_factor"}
+    assert result.vary is not None and result.vary.values == ["0.5", "0.8"]
+    assert set(result.vary.by_value["0.8"].conditions["halved_camera"].per_seed) == {"0", "3"}
+    assert result.conditions == {}
+    assert (tmp_path / "fig6_vary_wheel_factor.png").stat().st_size > 10_000
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--seeds", "3-1"], "runs backwards"),
+        (["--seeds", "0-2", "--seed", "4"], "not both"),
+        (["--vary", "speed=1,2"], "NAME=V1"),
+        (["--vary", "examples=5"], "must be >= 10"),
+    ],
+)
+def test_sweep_argument_errors(argv, message, capsys, tmp_path):
+    with pytest.raises(SystemExit) as e:
+        main(["experiment", "fig6", "--out", str(tmp_path), *argv])
+    assert e.value.code == 2 and message in capsys.readouterr().err
+
+
+def test_fig4_refuses_sweeps(capsys, tmp_path):
+    with pytest.raises(SystemExit) as e:
+        main(["experiment", "fig4", "--out", str(tmp_path), "--seeds", "0-1"])
+    assert e.value.code == 2 and "fig6 and fig7" in capsys.readouterr().err

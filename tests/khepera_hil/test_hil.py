@@ -24,4 +24,4 @@ def test_a_short_hil_fig6_run_drives_through_pty_and_mjpeg_at_a_time_scale(tmp_p
     assert m.n == 1 and m.success_15mm == 1.0
     saved = json.loads((tmp_path / "fig6.json").read_text())["settings"]
     assert saved["path"] == "hil" and saved["realism"] == "lab" and saved["time_scale"] == 6.0
-    assert result.details["analytic"].reasons == {"arrived": 1}
+    assert m.failures == {} and m.per_seed["0"].success_15mm == 1.0
