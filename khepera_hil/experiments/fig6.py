@@ -34,6 +34,7 @@ from khepera_hil.experiments.sweep import (
     TrainedMap,
     Unit,
     executor,
+    given_map,
     keep_map,
     train_map,
     trial_progress,
@@ -319,7 +320,7 @@ def run_fig6(
     plan = units(c, sw)
     t0 = time.perf_counter()
     jobs = [_unit_job(u, named, ekm, progress) for u in plan]
-    with executor(sw, c.workers) as ex:
+    with executor(sw, min(c.workers, len(plan) * len(named))) as ex:
         done = run_jobs(ex, jobs, len(jobs) * len(named) * c.pairs, trial_progress(trials))
     runs = {(u.name, n): done[(u.name, n)] for u in plan for n in named}
     rows = [r.trial(u, n, i) for u in plan for n in named for i, r in enumerate(runs[u.name, n])]
@@ -355,7 +356,7 @@ def _unit_job(
         ]
 
     if ekm is not None:
-        return Job(unit.name, _given, (ekm,), then=drive)
+        return Job(unit.name, given_map, (ekm,), then=drive)
 
     def trained(t: TrainedMap) -> list[Job]:
         if progress:
@@ -368,10 +369,6 @@ def _unit_job(
         return drive(t.ekm)
 
     return Job(unit.name, train_map, (unit.config, unit.run_name("collect")), then=trained)
-
-
-def _given(ekm: ExtendedKohonenMap) -> ExtendedKohonenMap:
-    return ekm
 
 
 def _draw(

@@ -21,7 +21,15 @@ from khepera_hil.experiments.common import (
     load_or_train,
     teleport,
 )
-from khepera_hil.experiments.sweep import Sweep, Unit, executor, keep_map, train_map, units
+from khepera_hil.experiments.sweep import (
+    Sweep,
+    Unit,
+    executor,
+    given_map,
+    keep_map,
+    train_map,
+    units,
+)
 from khepera_hil.robot import Point, Pose
 from khepera_hil.runners import Job, run_jobs
 from khepera_hil.stats import bootstrap_interval
@@ -151,7 +159,7 @@ def run_fig7(
         ekm, _ = load_or_train(out, c, model, progress)
     follow = FollowConfig(delta_mm=delta_mm, max_steps=max_steps, avoid_proximity=avoid_proximity)
     jobs = [_unit_job(u, ekm, follow, starts) for u in plan]
-    with executor(sw, c.workers) as ex:
+    with executor(sw, min(c.workers, len(plan))) as ex:  # one job at a time per unit
         done = run_jobs(ex, jobs, len(jobs) * starts)
     if ekm is None:
         for u in plan:
@@ -182,14 +190,10 @@ def _unit_job(unit: Unit, ekm: ExtendedKohonenMap | None, follow: FollowConfig, 
         return [Job((unit.name, "follow"), follow_unit, args, trials=starts)]
 
     if ekm is not None:
-        return Job(unit.name, _given, (ekm,), then=drive)
+        return Job(unit.name, given_map, (ekm,), then=drive)
     return Job(
         unit.name, train_map, (unit.config, unit.run_name("collect")), then=lambda t: drive(t.ekm)
     )
-
-
-def _given(ekm: ExtendedKohonenMap) -> ExtendedKohonenMap:
-    return ekm
 
 
 def follow_unit(

@@ -103,6 +103,11 @@ def train_map(config: ExperimentConfig, name: str = "collect") -> TrainedMap:
     return TrainedMap(ekm, info, examples)
 
 
+def given_map(ekm: ExtendedKohonenMap) -> ExtendedKohonenMap:
+    """The job of a unit whose map was given: it hands the map on to the driving jobs."""
+    return ekm
+
+
 def keep_map(trained: TrainedMap, directory: Path) -> dict[str, Any]:
     """Save a unit's map and examples in ``directory``; its info says where they are."""
     directory.mkdir(parents=True, exist_ok=True)
