@@ -219,7 +219,7 @@ def make_pairs(n: int, seed: int, arena_mm: tuple[float, float]) -> list[tuple[P
     rng = np.random.default_rng([seed, 6])
     w, h = arena_mm
     m = WALL_CLEARANCE_MM
-    pairs = []
+    pairs: list[tuple[Pose, Point]] = []
     while len(pairs) < n:
         start = Pose(rng.uniform(m, w - m), rng.uniform(m, h - m), rng.uniform(-math.pi, math.pi))
         target = Point(rng.uniform(m, w - m), rng.uniform(m, h - m))

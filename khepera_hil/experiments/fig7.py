@@ -76,7 +76,8 @@ class Fig7Result:
     delta_mm: float
     avoid_proximity: int
     reach_mm: float
-    max_steps: int
+    max_steps: int | None
+    """The step budget of each start (None: none)."""
     seeds: list[int]
     trials: str
 
