@@ -33,7 +33,7 @@ from sim.camera_raster import (
     warp_texture,
 )
 from sim.camera_scene import FrameCache, Sprite, full_frame
-from sim.camera_sensor import NoisePool, fresh_noise
+from sim.camera_sensor import NoisePool, fresh_noise, noise_pool
 from sim.camera_textures import (
     PAPER_BLACK,
     PAPER_WHITE,
@@ -61,6 +61,8 @@ LAMP_GLOW_SIGMA_MM = 45.0
 WALL_THICKNESS_MM = 8.0
 BODY_RADIUS_MM = RobotParams().body_radius_mm  # when there is no world to ask
 MAX_BLUR_SAMPLES = 48  # poses averaged for motion blur, at most
+_STATIC: dict[tuple, np.ndarray] = {}
+"""The last fixed layer built, shared (read only) by cameras of the same config and obstacles."""
 
 
 class SyntheticCamera(FrameSource):
@@ -248,14 +250,19 @@ class SyntheticCamera(FrameSource):
         outlines = self.world.obstacle_outlines() if self.world is not None else []
         key = b"|".join(np.ascontiguousarray(o, dtype=np.float64).tobytes() for o in outlines)
         if self._static is None or key != self._static_key:
-            self._static = self._build_static(outlines)
-            self._static_key = key
+            shared = (self.config, self.layout, key)
+            static = _STATIC.get(shared)
+            if static is None:
+                static = self._build_static(outlines)
+                _STATIC.clear()  # one at a time: a 1280x720 canvas is 3 MB
+                _STATIC[shared] = static
+            self._static, self._static_key = static, key
         return self._static, key
 
     def _pool(self) -> NoisePool:
         cfg = self.config
         if self._noise is None:
-            self._noise = NoisePool(cfg.height_px, cfg.width_px, cfg.noise_sigma, cfg.seed)
+            self._noise = noise_pool(cfg.height_px, cfg.width_px, cfg.noise_sigma, cfg.seed)
         return self._noise
 
     def _target_sprite(self, target: Point) -> Sprite | None:

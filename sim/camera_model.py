@@ -88,7 +88,12 @@ class CameraModel:
 
     @classmethod
     def build(cls, cfg: CameraConfig, layout: MarkerLayout) -> CameraModel:
-        """The model of ``cfg`` looking at ``layout``'s arena (focal fitted when not given)."""
+        """The model of ``cfg`` looking at ``layout``'s arena (focal fitted when not given);
+        the same camera built again (the next trial's rig) reuses it."""
+        return _model(cfg, layout)
+
+    @classmethod
+    def _fit(cls, cfg: CameraConfig, layout: MarkerLayout) -> CameraModel:
         rotation, tvec = _extrinsics(cfg, layout)
         rvec, _ = cv2.Rodrigues(rotation)
         dist = np.array([cfg.k1, cfg.k2, 0.0, 0.0, 0.0])
@@ -156,6 +161,11 @@ class CameraModel:
             cv2.INTER_LINEAR,
             borderMode=cv2.BORDER_REPLICATE,
         )
+
+
+@functools.lru_cache(maxsize=4)
+def _model(cfg: CameraConfig, layout: MarkerLayout) -> CameraModel:
+    return CameraModel._fit(cfg, layout)
 
 
 def intrinsic_matrix(width_px: int, height_px: int, focal_px: float) -> np.ndarray:

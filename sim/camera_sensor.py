@@ -9,6 +9,8 @@ noise is i.i.d. Gaussian either way; pooled frames reuse samples at other pixels
 
 from __future__ import annotations
 
+import functools
+
 import cv2
 import numpy as np
 
@@ -29,6 +31,13 @@ def fresh_noise(image: np.ndarray, sigma: float, seed: int, n: int) -> np.ndarra
     noise = np.empty(image.shape[:2], np.int16)
     cv2.randn(noise, 0.0, float(sigma))  # type: ignore[call-overload]  # the stub wants Scalars
     return cv2.add(image, cv2.merge([noise, noise, noise]), dtype=cv2.CV_8U)
+
+
+@functools.lru_cache(maxsize=2)
+def noise_pool(height_px: int, width_px: int, sigma: float, seed: int) -> NoisePool:
+    """A pool for frames of this size, shared by cameras of the same size, sigma and seed (it
+    is only read)."""
+    return NoisePool(height_px, width_px, sigma, seed)
 
 
 class NoisePool:
