@@ -142,8 +142,7 @@ class Tracker:
         self._target_px: np.ndarray | None = None
         self._corner_px: dict[int, np.ndarray] = {}
         self._frames = 0
-        # what the last full-resolution search found; at first, every marker of the layout
-        self._seen_whole = {self.layout.robot_id, self.layout.target_id, *self.layout.corner_ids}
+        self._seen_whole = self._every_marker()  # what the last full-resolution search found
 
     @property
     def mapping(self) -> FloorMapping | None:
@@ -162,14 +161,19 @@ class Tracker:
         self._robot_px.clear()
         self._target_px = None
         self._corner_px.clear()
+        self._seen_whole = self._every_marker()
         self.detections = Detections()
 
     def forget_robot(self) -> None:
         """Forget where the robot and the target were (both moved by hand): the next frame is
-        searched whole; the floor mapping and its averaged corner markers stay."""
+        searched whole, for every marker; the floor mapping and its averaged corners stay."""
         self._filter.reset()
         self._robot_px.clear()
         self._target_px = None
+        self._seen_whole = self._every_marker()
+
+    def _every_marker(self) -> set[int]:
+        return {self.layout.robot_id, self.layout.target_id, *self.layout.corner_ids}
 
     def observe(self, source: FrameSource) -> Observation:
         """Read one frame and track it; a dropped frame gives a NO_FRAME observation."""
