@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
-DEFAULT_PULSE_MM = 0.08
-SPEED_PERIOD_S = 0.01
-"""A speed unit is one pulse per 10 ms."""
+from khepera_hil.robot import PULSE_MM
+from khepera_hil.robot import SPEED_PERIOD_S as SPEED_PERIOD_S
+
+DEFAULT_PULSE_MM = PULSE_MM
+"""The nominal pulse (the contract defines the robot's geometry once)."""
 
 
 def speed_to_mm_s(units: float, pulse_mm: float = DEFAULT_PULSE_MM) -> float:

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from drivers.units import DEFAULT_PULSE_MM
+from khepera_hil.robot import PULSE_MM
 
 if TYPE_CHECKING:
     from sim.world_config import WorldConfig
@@ -35,7 +35,7 @@ class RobotConfig:
 
     port: str | None = None
     baud: int = 9600
-    pulse_mm: float = DEFAULT_PULSE_MM
+    pulse_mm: float = PULSE_MM
     camera: str | None = None
     intrinsics: str | Path | None = None
     layout: str | Path | None = None

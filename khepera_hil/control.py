@@ -27,6 +27,7 @@ import numpy as np
 
 from khepera_hil.dead_reckoning import CommandLog
 from khepera_hil.robot import (
+    AXLE_MM,
     CameraError,
     LinkError,
     Point,
@@ -132,7 +133,7 @@ class GotoConfig:
     adapt_ok_rad: float = 0.05
     adapt_settle: int = 3
     """Steps in a row predicted within the ok bounds that switch adaptation off again."""
-    pivot_mm: float = 26.5
+    pivot_mm: float = AXLE_MM / 2
     """Half the axle: radius of the sharpest turn (one wheel stopped); 0 disables the guard."""
     pivot_patience: int = 3
 

@@ -12,7 +12,7 @@ import bisect
 import math
 from collections.abc import Callable
 
-from khepera_hil.robot import Pose, WheelSpeeds, wrap_angle
+from khepera_hil.robot import Pose, WheelSpeeds, arc_of_chord, chord_of_arc, wrap_angle
 
 Forward = Callable[[WheelSpeeds], tuple[float, float]]
 """Forward kinematics of one step of ``dt_s``: speeds -> (heading change rad, chord mm)."""
@@ -60,11 +60,8 @@ def along_arc(pose: Pose, theta_rad: float, chord_mm: float, fraction: float) ->
     """The pose after ``fraction`` of a step that turns ``theta_rad`` with chord ``chord_mm``."""
     if fraction == 1.0:  # a whole step: the chord as given
         return advance(pose, theta_rad, chord_mm)
-    half = theta_rad / 2
-    arc_mm = chord_mm if abs(half) < 1e-9 else chord_mm * half / math.sin(half)
     th = theta_rad * fraction
-    part = arc_mm * fraction
-    return advance(pose, th, part if abs(th) < 1e-9 else part * math.sin(th / 2) / (th / 2))
+    return advance(pose, th, chord_of_arc(arc_of_chord(chord_mm, theta_rad) * fraction, th))
 
 
 def advance(pose: Pose, theta_rad: float, delta_mm: float) -> Pose:

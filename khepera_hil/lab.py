@@ -36,9 +36,10 @@ from typing import Any
 
 from drivers.protocol import BAUD_RATES
 from drivers.units import DEFAULT_PULSE_MM
+from khepera_hil.robot import AXLE_MM
 
 LAB_FILE = "khepera-hil.toml"
-DEFAULT_AXLE_MM = 53.0
+DEFAULT_AXLE_MM = AXLE_MM
 
 
 @dataclass(frozen=True)

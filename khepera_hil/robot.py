@@ -11,12 +11,13 @@ This module imports nothing from the project except the clock.
 from __future__ import annotations
 
 import math
+import re
 from abc import ABC, abstractmethod
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from enum import StrEnum
 from types import TracebackType
-from typing import Any, Self
+from typing import Any, Self, overload
 
 from khepera_hil.clock import Clock
 
@@ -31,8 +32,23 @@ SENSOR_ANGLES_RAD: tuple[float, ...] = tuple(
 MAX_SPEED = 127
 """Largest wheel speed magnitude in Khepera units (pulses per 10 ms)."""
 
-SPEED_UNIT_MM_S = 8.0
-"""Ground speed of one Khepera speed unit with the default 0.08 mm pulse."""
+PULSE_MM = 0.08
+"""Wheel travel per encoder pulse of a nominal Khepera (odometry calibration refines it)."""
+
+SPEED_PERIOD_S = 0.01
+"""A speed unit is one pulse per 10 ms."""
+
+SPEED_UNIT_MM_S = PULSE_MM / SPEED_PERIOD_S
+"""Ground speed of one Khepera speed unit with the nominal pulse: 8 mm/s."""
+
+AXLE_MM = 53.0
+"""Distance between the wheels of a nominal Khepera (odometry calibration refines it)."""
+
+BODY_RADIUS_MM = 27.5
+"""Radius of the Khepera's round body."""
+
+COUNTER_BITS = 32
+"""The wheel position counters are two's-complement 32-bit integers: they wrap."""
 
 SENSOR_MAX = 1023
 """Proximity and ambient readings are 10-bit."""
@@ -305,6 +321,57 @@ class Robot(ABC):
 
 NULL_LOG = RunLog()
 """The run log of a robot that records nothing."""
+
+
+_SIZE = {
+    int: re.compile(r"\s*(\d+)\s*[xX]\s*(\d+)\s*"),
+    float: re.compile(r"\s*(\d+(?:\.\d+)?)\s*[xX]\s*(\d+(?:\.\d+)?)\s*"),
+}
+
+
+@overload
+def parse_size(spec: str, kind: type[int]) -> tuple[int, int]: ...
+@overload
+def parse_size(spec: str, kind: type[float]) -> tuple[float, float]: ...
+def parse_size(spec: str, kind: type[int] | type[float]) -> tuple[int, int] | tuple[float, float]:
+    """``WxH`` (an image in px, an arena in mm, a grid): two non-negative numbers of ``kind``.
+
+    The one parser of sizes; ValueError when ``spec`` is not that shape (callers say what the
+    size is and check its range)."""
+    m = _SIZE[kind].fullmatch(spec)
+    if not m:
+        raise ValueError(f"{spec!r} is not WIDTHxHEIGHT")
+    if kind is int:
+        return int(m.group(1)), int(m.group(2))
+    return float(m.group(1)), float(m.group(2))
+
+
+def wrap_counter(pulses: int) -> int:
+    """A wheel counter value as the robot holds it: wrapped to two's-complement 32 bits."""
+    half = 1 << (COUNTER_BITS - 1)
+    return (int(pulses) + half) % (2 * half) - half
+
+
+def chord_of_arc(arc_mm: float, theta_rad: float) -> float:
+    """The chord of a circular arc of length ``arc_mm`` that turns by ``theta_rad``."""
+    return arc_mm if abs(theta_rad) < 1e-12 else arc_mm * math.sin(theta_rad / 2) / (theta_rad / 2)
+
+
+def arc_of_chord(chord_mm: float, theta_rad: float) -> float:
+    """The length of the circular arc with chord ``chord_mm`` that turns by ``theta_rad``."""
+    half = theta_rad / 2
+    return chord_mm if abs(half) < 1e-9 else chord_mm * half / math.sin(half)
+
+
+def arc_step(pose: Pose, dl_mm: float, dr_mm: float, axle_mm: float) -> Pose:
+    """Exact pose after the wheels roll ``dl_mm``, ``dr_mm`` at constant speeds (heading not
+    wrapped): the differential drive's arc, which world, controllers and baselines share."""
+    dth = (dr_mm - dl_mm) / axle_mm
+    chord = chord_of_arc((dl_mm + dr_mm) / 2.0, dth)
+    mid = pose.theta_rad + dth / 2
+    return Pose(
+        pose.x_mm + chord * math.cos(mid), pose.y_mm + chord * math.sin(mid), pose.theta_rad + dth
+    )
 
 
 def wrap_angle(a_rad: float) -> float:

@@ -7,7 +7,6 @@ baseline. Both answer for one control step of ``dt``.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from enum import StrEnum
 from pathlib import Path
@@ -15,7 +14,15 @@ from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
-from khepera_hil.robot import MAX_SPEED, SPEED_UNIT_MM_S, RunLog, WheelSpeeds
+from khepera_hil.robot import (
+    AXLE_MM,
+    MAX_SPEED,
+    SPEED_UNIT_MM_S,
+    RunLog,
+    WheelSpeeds,
+    arc_of_chord,
+    chord_of_arc,
+)
 
 if TYPE_CHECKING:
     from khepera_hil.ekm import ExtendedKohonenMap
@@ -151,13 +158,13 @@ class AnalyticSteering:
     """
 
     dt_s: float = 1.0
-    axle_mm: float = 53.0
+    axle_mm: float = AXLE_MM
     unit_mm_s: float = SPEED_UNIT_MM_S
     speed_range: tuple[int, int] = (0, 5)
 
     def choose(self, theta_rad: float, delta_mm: float) -> Decision:
         lo, hi = self.speed_range
-        arc_mm = delta_mm * _arc_over_chord(theta_rad)
+        arc_mm = arc_of_chord(delta_mm, theta_rad)
         diff = theta_rad * self.axle_mm / (self.dt_s * self.unit_mm_s)
         total = 2 * arc_mm / (self.dt_s * self.unit_mm_s)
         diff = min(max(diff, -(hi - lo)), hi - lo)
@@ -186,9 +193,4 @@ class AnalyticSteering:
         """(theta_rad, delta_mm) of one step at these (possibly fractional) speeds."""
         vl, vr = left * self.unit_mm_s, right * self.unit_mm_s
         theta = (vr - vl) * self.dt_s / self.axle_mm
-        return theta, (vl + vr) * self.dt_s / 2 / _arc_over_chord(theta)
-
-
-def _arc_over_chord(theta_rad: float) -> float:
-    half = theta_rad / 2
-    return 1.0 if abs(half) < 1e-9 else half / math.sin(half)
+        return theta, chord_of_arc((vl + vr) * self.dt_s / 2, theta)

@@ -19,7 +19,7 @@ from dataclasses import replace
 import cv2
 import numpy as np
 
-from khepera_hil.robot import CameraError, Frame, FrameSource, Point, Pose
+from khepera_hil.robot import CameraError, Frame, FrameSource, Point, Pose, arc_step
 from sim.camera_model import CameraConfig, CameraModel, Roi, translate
 from sim.camera_raster import (
     Patch,
@@ -44,7 +44,7 @@ from sim.camera_textures import (
     floor_texture,
     glow,
 )
-from sim.world import World, arc_step
+from sim.world import World
 from sim.world_config import RobotParams
 from sim.world_geometry import disc_outline
 from vision.markers import MarkerLayout

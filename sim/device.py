@@ -31,6 +31,7 @@ from drivers.protocol import (
     encode_error,
     encode_reply,
 )
+from khepera_hil.robot import wrap_counter
 
 BIOS_VERSION = "5.02"
 PROTOCOL_VERSION = "5.01"
@@ -158,7 +159,7 @@ class KheperaDevice:
         self.world.set_counters(left, right)
 
     def _cmd_h(self) -> tuple[int, ...]:
-        return tuple(_wrap32(v) for v in self.world.counters())
+        return tuple(wrap_counter(v) for v in self.world.counters())  # 32 bits, as the ROM
 
     def _cmd_i(self, channel: int) -> tuple[int, ...]:
         return _fit("I", (self.world.analog(channel),))
@@ -168,7 +169,7 @@ class KheperaDevice:
 
     def _cmd_k(self) -> tuple[int, ...]:
         tl, ml, el, tr, mr, er = self.world.motor_status()
-        return _fit("K", (tl, ml, _wrap32(el), tr, mr, _wrap32(er)))
+        return _fit("K", (tl, ml, wrap_counter(el), tr, mr, wrap_counter(er)))
 
     def _cmd_l(self, led: int, action: int) -> None:
         self.leds[led] = 1 - self.leds[led] if action == 2 else action
@@ -223,11 +224,6 @@ class KheperaDevice:
 
 def _lines(lines) -> bytes:
     return b"".join(text.encode("ascii") + REPLY_TERMINATOR for text in lines)
-
-
-def _wrap32(v: int) -> int:
-    """Two's-complement 32-bit wrap, as the ROM's counters do."""
-    return (int(v) + 2**31) % 2**32 - 2**31
 
 
 def _fit(letter: str, values) -> tuple[int, ...]:

@@ -12,7 +12,7 @@ import bisect
 from collections import deque
 from dataclasses import dataclass
 
-from khepera_hil.robot import Pose, wrap_angle
+from khepera_hil.robot import Pose, arc_step, wrap_angle
 
 
 @dataclass(frozen=True)
@@ -63,7 +63,6 @@ class PoseHistory:
         h = t_s - b.t_s
         if b.contact and i + 1 < len(self._points):
             return self._between(b, self._points[i + 1], t_s), self._velocity(b)
-        from sim.world import arc_step  # the world imports this module
 
         p = arc_step(b.pose, b.vl_mm_s * h, b.vr_mm_s * h, self.axle_mm)
         return Pose(p.x_mm, p.y_mm, wrap_angle(p.theta_rad)), self._velocity(b)

@@ -25,6 +25,7 @@ from khepera_hil.robot import (
     Point,
     Pose,
     WheelSpeeds,
+    arc_step,
     wrap_angle,
 )
 from sim.pose_history import Breakpoint, PoseHistory
@@ -48,7 +49,7 @@ from sim.world_sensors import (
     lamp_irradiance,
 )
 
-__all__ = ["SENSOR_RIM_ANGLES_RAD", "World", "arc_step"]
+__all__ = ["SENSOR_RIM_ANGLES_RAD", "World"]
 
 SENSOR_RIM_ANGLES_RAD: tuple[float, ...] = (
     *SENSOR_ANGLES_RAD[:6],
@@ -69,17 +70,6 @@ _FACING_ANGLES_RAD = np.array(SENSOR_ANGLES_RAD)
 _ANALOG_FULL_V = 4.09  # 1024 counts
 _ANALOG_CHANNELS = 6
 _BATTERY_DRAIN_V_S = 1e-4
-
-
-def arc_step(pose: Pose, dl_mm: float, dr_mm: float, axle_mm: float) -> Pose:
-    """Exact pose after the wheels roll ``dl_mm``, ``dr_mm`` at constant speeds (unwrapped)."""
-    dth = (dr_mm - dl_mm) / axle_mm
-    s = (dl_mm + dr_mm) / 2.0
-    chord = s if abs(dth) < 1e-12 else s * math.sin(dth / 2) / (dth / 2)
-    mid = pose.theta_rad + dth / 2
-    return Pose(
-        pose.x_mm + chord * math.cos(mid), pose.y_mm + chord * math.sin(mid), pose.theta_rad + dth
-    )
 
 
 class World:
@@ -256,11 +246,12 @@ class World:
                 wheel.max_speed, wheel.accel = RESET_PROFILE
 
     def counters(self) -> tuple[int, int]:
-        """Encoder pulses (what the wheels turned, not what they rolled), 32-bit wrapped."""
+        """Encoder pulses (what the wheels turned, not what they rolled); the device wraps
+        them to 32 bits as the ROM does."""
         with self._lock:
             self._sync()
             left, right = self._wheels
-            return _int32(round(left.counter)), _int32(round(right.counter))
+            return round(left.counter), round(right.counter)
 
     def measured_speed(self) -> tuple[int, int]:
         """The wheels' angular speeds now (``E``), Khepera units."""
@@ -467,7 +458,3 @@ class World:
 
 def _counts(raw: np.ndarray) -> tuple[int, ...]:
     return tuple(int(v) for v in np.clip(np.round(raw), 0, SENSOR_MAX))
-
-
-def _int32(v: int) -> int:
-    return (v + 2**31) % 2**32 - 2**31

@@ -12,7 +12,7 @@ from dataclasses import MISSING, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
-from khepera_hil.robot import SENSOR_MAX, Point, Pose
+from khepera_hil.robot import AXLE_MM, BODY_RADIUS_MM, PULSE_MM, SENSOR_MAX, Point, Pose
 from sim.realism import Realism, realism_from_table
 from sim.world_geometry import Box, Circle, Obstacle, Scene, Segment
 from vision.markers import MAX_ARENA_MM
@@ -82,9 +82,9 @@ def _check_inside(obstacle: Obstacle, index: int, w_mm: float, h_mm: float) -> N
 class RobotParams:
     """A robot's mechanics: axle, body, pulse size, per-wheel ground factor and speed noise."""
 
-    axle_mm: float = 53.0
-    body_radius_mm: float = 27.5
-    pulse_mm: float = 0.08
+    axle_mm: float = AXLE_MM
+    body_radius_mm: float = BODY_RADIUS_MM
+    pulse_mm: float = PULSE_MM
     wheel_factor: tuple[float, float] = (1.0, 1.0)
     """Ground speed over commanded speed per wheel (0.5 = that wheel's radius halved)."""
     speed_noise: float = 0.0

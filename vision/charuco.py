@@ -7,13 +7,13 @@ refuses views that cover too little (distortion would be extrapolated where no c
 
 from __future__ import annotations
 
-import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
 
+from khepera_hil.robot import parse_size
 from vision.calibration import CalibrationError, Intrinsics
 from vision.markers import MarkerLayout, aruco_dictionary
 
@@ -59,10 +59,10 @@ class BoardSpec:
 
 def parse_board(spec: str) -> tuple[int, int]:
     """Parse ``7x5`` into (squares_x, squares_y)."""
-    m = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", spec)
-    if not m:
-        raise CalibrationError(f"board must be COLSxROWS squares, like 7x5; got {spec!r}")
-    return int(m.group(1)), int(m.group(2))
+    try:
+        return parse_size(spec, int)
+    except ValueError:
+        raise CalibrationError(f"board must be COLSxROWS squares, like 7x5; got {spec!r}") from None
 
 
 @dataclass(frozen=True)

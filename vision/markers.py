@@ -14,7 +14,7 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from khepera_hil.robot import Point
+from khepera_hil.robot import Point, parse_size
 
 if TYPE_CHECKING:
     import cv2
@@ -116,10 +116,12 @@ class MarkerLayout:
 
 def parse_arena(spec: str) -> tuple[float, float]:
     """Parse ``1000x750`` into (width_mm, height_mm)."""
-    m = re.fullmatch(r"\s*(\d+(?:\.\d+)?)\s*[xX]\s*(\d+(?:\.\d+)?)\s*", spec)
-    if not m:
-        raise ValueError(f"arena must be WIDTHxHEIGHT in millimetres, like 1000x750; got {spec!r}")
-    w, h = float(m.group(1)), float(m.group(2))
+    try:
+        w, h = parse_size(spec, float)
+    except ValueError:
+        raise ValueError(
+            f"arena must be WIDTHxHEIGHT in millimetres, like 1000x750; got {spec!r}"
+        ) from None
     if not (0 < w <= MAX_ARENA_MM and 0 < h <= MAX_ARENA_MM):
         raise ValueError(f"arena sides must be within 0..{MAX_ARENA_MM:g} mm, got {spec!r}")
     return w, h

@@ -11,6 +11,8 @@ import math
 from collections.abc import Callable
 from typing import Any
 
+from khepera_hil.robot import parse_size
+
 
 def ranged(kind: type, ok: Callable[[Any], bool], rule: str) -> Callable[[str], Any]:
     """An argparse type: ``kind(text)`` that must satisfy ``ok``, else an error naming ``rule``."""
@@ -44,12 +46,15 @@ frame_width = ranged(int, lambda v: v >= 16, "at least 16 pixels")
 
 def pixel_size(text: str) -> tuple[int, int]:
     """'1280x720' -> (1280, 720): an image size in pixels, at least 16 x 16."""
-    w, _, h = text.lower().partition("x")
-    if not (w.isdigit() and h.isdigit()) or int(w) < 16 or int(h) < 16:
+    try:
+        w, h = parse_size(text, int)
+    except ValueError:
+        w = h = 0
+    if w < 16 or h < 16:
         raise argparse.ArgumentTypeError(
             f"size must be WIDTHxHEIGHT in pixels (at least 16x16), like 1280x720; got {text!r}"
         )
-    return int(w), int(h)
+    return w, h
 
 
 def seed_list(text: str) -> tuple[int, ...]:

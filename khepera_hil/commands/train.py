@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from khepera_hil.commands._argtypes import fraction, positive_int, seed_value
+from khepera_hil.robot import parse_size
 
 DEFAULT_GRID = "6x6"
 
@@ -45,9 +46,8 @@ def register(subparsers: Any) -> None:
 
 def parse_grid(text: str) -> tuple[int, int]:
     """'6x6' -> (6, 6); argparse error otherwise."""
-    parts = text.lower().split("x")
     try:
-        rows, cols = (int(v) for v in parts)
+        rows, cols = parse_size(text, int)
     except ValueError:
         raise argparse.ArgumentTypeError(f"grid {text!r} must look like 6x6") from None
     from khepera_hil.ekm import MAX_NEURONS

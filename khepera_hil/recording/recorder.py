@@ -33,6 +33,7 @@ from khepera_hil.recording.columns import ColumnBuffer, Stamp, time_indexes
 from khepera_hil.recording.frames import FrameEncoder
 from khepera_hil.recording.sinks import Streams, open_streams
 from khepera_hil.robot import (
+    BODY_RADIUS_MM,
     SENSOR_ANGLES_RAD,
     SENSOR_MAX,
     Frame,
@@ -50,7 +51,6 @@ POSE_KINDS = ("truth", "camera", "believed")
 LEVELS = ("TRACE", "DEBUG", "INFO", "WARN", "ERROR", "CRITICAL")
 
 ARROW_MM = 40.0
-BODY_RADIUS_MM = 27.5
 BAR_MAX_MM = 60.0
 PATH_MIN_STEP_MM = 1.0
 POSE_COLORS = {"truth": (80, 200, 80), "camera": (60, 140, 255), "believed": (255, 150, 40)}
