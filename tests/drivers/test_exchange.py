@@ -7,14 +7,14 @@ import random
 import time
 
 import pytest
-from driver_peers import CannedRobot, Script, ScriptedPort
-from hostile_device import HostileDevice, Hostility
 
 from drivers import exchange
 from drivers.errors import KheperaError, OutOfStep, ReplyTimeout
 from drivers.khepera import Khepera
 from sim.emulator import Emulator
 from sim.faults import FaultConfig
+from tests.support.driver_peers import CannedRobot, Script, ScriptedPort
+from tests.support.hostile_device import HostileDevice, Hostility
 
 FAST = {"baudrate": 115200, "timeout_margin_s": 0.03, "firmware_latency_s": 0.0, "quiet_s": 0.02}
 

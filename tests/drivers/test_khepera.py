@@ -9,7 +9,6 @@ import time
 
 import pytest
 import serial
-from driver_peers import CannedRobot, PtyPeer, Script, ScriptedPort, commands_of
 
 from drivers import protocol
 from drivers.errors import (
@@ -25,6 +24,7 @@ from drivers.errors import (
 from drivers.khepera import Khepera, is_retry_safe
 from drivers.values import DriverStats, MotorMode, MotorStatus, TrafficEvent, Versions
 from khepera_hil.robot import LinkError, WheelSpeeds
+from tests.support.driver_peers import CannedRobot, PtyPeer, Script, ScriptedPort, commands_of
 
 BANNER = b"".join(line.encode() + b"\r\n" for line in protocol.BANNER_LINES)
 FAST = {"baudrate": 115200, "timeout_margin_s": 0.03, "firmware_latency_s": 0.0, "quiet_s": 0.02}
@@ -535,12 +535,20 @@ def test_unit_methods_use_the_drivers_pulse_size():
         Khepera("loop://", pulse_mm=0)
 
 
-def test_a_signal_stop_on_a_vanished_port_fails_fast(tmp_path):
+def test_a_signal_stop_on_a_vanished_port_fails_fast(tmp_path, monkeypatch):
     k = _unplugged(tmp_path / "ttyKhepera", reconnect_backoff_s=0.5, reconnect_attempts=10)
-    t0 = time.monotonic()
+    slept: list[float] = []
+    real_sleep = time.sleep
+
+    def sleep(s: float) -> None:
+        slept.append(s)
+        real_sleep(s)
+
+    monkeypatch.setattr(time, "sleep", sleep)
     with pytest.raises(PortGone):
         k._emergency_stop()  # what SIGINT/SIGTERM run: no reconnect backoff inside a handler
-    assert time.monotonic() - t0 < 0.5
+    monkeypatch.undo()
+    assert k.reconnect_backoff_s not in slept  # never waited to reconnect
     assert k.reconnect is True
     k.close()
 

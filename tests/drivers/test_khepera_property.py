@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-from driver_peers import ScriptedPort
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from drivers import protocol
 from drivers.errors import KheperaError
 from drivers.khepera import Khepera
+from tests.support.driver_peers import ScriptedPort
 
 READS = {
     "E": lambda k: tuple(k.read_speed().__dict__.values()),

@@ -5,9 +5,9 @@ from __future__ import annotations
 import time
 
 import pytest
-from driver_peers import ScriptedPort
 
 from drivers.line import MAX_REPLY_LINE, LineReader, OverlongLine
+from tests.support.driver_peers import ScriptedPort
 
 
 def reader(respond=lambda line: b"") -> tuple[LineReader, ScriptedPort]:

@@ -7,11 +7,11 @@ import os
 import sys
 
 import pytest
-from driver_peers import PtyPeer
 
 from drivers.errors import PortError
 from drivers.khepera import Khepera
 from drivers.port import open_message
+from tests.support.driver_peers import PtyPeer
 
 FAST = {"baudrate": 115200, "timeout_margin_s": 1.0, "firmware_latency_s": 0.0, "quiet_s": 0.02}
 linux_only = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="TIOCEXCL is Linux's")

@@ -6,11 +6,11 @@ import argparse
 import json
 
 import pytest
-from driver_peers import CannedRobot, PtyPeer
 
 from drivers.errors import KheperaError, PortError
 from khepera_hil.commands import probe
 from sim.emulator import Emulator
+from tests.support.driver_peers import CannedRobot, PtyPeer
 
 
 def _parse(argv: list[str]) -> argparse.Namespace:

@@ -10,9 +10,9 @@ import textwrap
 import time
 
 import pytest
-from driver_peers import PtyPeer
 
 from drivers.safety import StopGuard
+from tests.support.driver_peers import PtyPeer
 
 
 def test_guard_stops_then_chains_to_the_previous_handler():

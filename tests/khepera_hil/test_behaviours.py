@@ -5,12 +5,12 @@ from __future__ import annotations
 import math
 
 import pytest
-from kinematic_robot import KinematicRobot
-from test_control import trained_map
 
 from khepera_hil.behaviours import FollowConfig, avoid_bearing, follow_light, light_bearing
 from khepera_hil.control import EkmSteering
 from khepera_hil.robot import Point, Pose, WheelSpeeds
+from tests.support.kinematic_robot import KinematicRobot
+from tests.support.trained import trained_map
 
 
 def test_bearing_is_the_weighted_mean_of_the_two_brightest():

@@ -8,10 +8,11 @@ import subprocess
 import sys
 
 import pytest
-from command_runner import run_command
 
 from khepera_hil import __version__
 from khepera_hil.cli import EXIT_BROKEN_PIPE, _log_level, build_parser, main
+from khepera_hil.ekm import ModelFileError
+from tests.support.command_runner import run_command
 
 COMMANDS = sorted(build_parser()._subparsers._group_actions[0].choices)
 
@@ -46,7 +47,7 @@ def test_a_failing_command_ends_in_one_line(tmp_path, capsys):
 
 
 def test_debug_shows_the_traceback(tmp_path):
-    with pytest.raises(Exception, match="missing"):
+    with pytest.raises(ModelFileError, match="missing"):
         main(["--debug", "plot-model", str(tmp_path / "missing.npz"), "--out", "x.png"])
 
 
@@ -173,9 +174,8 @@ def test_a_reader_that_stops_early_ends_the_command_quietly(tmp_path):
 
 
 def test_experiment_json_is_the_only_thing_on_stdout(tmp_path):
-    from test_train import write_dataset
-
     from khepera_hil.commands import train
+    from tests.support.trained import write_dataset
 
     data, model = write_dataset(tmp_path / "d.csv", n=200), tmp_path / "m.npz"
     assert run_command(train, ["train", str(data), "--out", str(model), "--steps", "500"]) == 0

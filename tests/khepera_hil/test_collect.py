@@ -9,14 +9,14 @@ import sys
 
 import numpy as np
 import pytest
-from command_runner import run_command
-from kinematic_robot import KinematicRobot
 
 from khepera_hil.collect import CollectConfig, CollectError, collect, parse_speeds
 from khepera_hil.commands import collect as collect_command
 from khepera_hil.control import AnalyticSteering
 from khepera_hil.dataset import DatasetWriter, Example, read_examples
 from khepera_hil.robot import LinkError, Pose, WheelSpeeds
+from tests.support.command_runner import run_command
+from tests.support.kinematic_robot import KinematicRobot
 
 
 def test_parse_speeds():

@@ -6,7 +6,6 @@ import math
 
 import numpy as np
 import pytest
-from kinematic_robot import KinematicRobot
 
 from khepera_hil.control import (
     AnalyticSteering,
@@ -20,19 +19,11 @@ from khepera_hil.control import (
 from khepera_hil.dead_reckoning import advance
 from khepera_hil.ekm import ExtendedKohonenMap, ModelFileError
 from khepera_hil.robot import CameraError, Point, Pose, RunLog, WheelSpeeds
+from tests.support.kinematic_robot import KinematicRobot
+from tests.support.trained import trained_map
 
 START = Pose(300.0, 300.0, 0.5)
 TARGET = Point(650.0, 450.0)
-
-
-def trained_map(seed: int = 0) -> ExtendedKohonenMap:
-    """A 6x6 map trained on noisy analytic examples over the integer speeds 0..5."""
-    rng = np.random.default_rng(seed)
-    kin = AnalyticSteering()
-    X = rng.integers(0, 6, (600, 2)).astype(float)
-    noisy = X * (1 + 0.03 * rng.standard_normal(X.shape))
-    Y = np.array([kin.kinematics(left, right) for left, right in noisy])
-    return ExtendedKohonenMap(6, 6, 2, 2, seed=seed).fit(X, Y)
 
 
 @pytest.fixture(scope="module")

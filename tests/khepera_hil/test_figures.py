@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from command_runner import run_command
 from PIL import Image
 
 from khepera_hil.commands import plot_model
 from khepera_hil.ekm import ExtendedKohonenMap, ModelFileError
 from khepera_hil.figures import fan_out_arrows, plot_map
+from tests.support.command_runner import run_command
 
 
 def main(argv: list[str]) -> int:

@@ -13,8 +13,6 @@ from dataclasses import dataclass, field
 import numpy as np
 import pytest
 import rerun as rr
-from command_runner import run_command
-from recording_runs import ERROR_STEPS, LOST_FRAMES, RETRY_STEPS, TARGET, record
 
 from drivers.values import TrafficEvent
 from khepera_hil.commands import inspect
@@ -33,6 +31,8 @@ from khepera_hil.robot import Observation, Point, Pose, WheelSpeeds
 from sim.camera import CameraConfig
 from sim.emulator import Emulator
 from sim.faults import FaultConfig
+from tests.support.command_runner import run_command
+from tests.support.recording_runs import ERROR_STEPS, LOST_FRAMES, RETRY_STEPS, TARGET, record
 
 
 def main(argv: list[str]) -> int:

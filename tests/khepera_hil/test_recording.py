@@ -16,7 +16,6 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from recording_runs import LOST_FRAMES, TARGET, record
 from rerun.chunk import RrdReader
 
 from khepera_hil.commands._options import add_recording_args, recorder_config
@@ -29,6 +28,7 @@ from khepera_hil.recording import (
     open_recorder,
 )
 from khepera_hil.robot import Frame, Observation, Pose, TrackingStatus, WheelSpeeds
+from tests.support.recording_runs import LOST_FRAMES, TARGET, record
 
 HERE = Path(__file__).parent
 
@@ -300,9 +300,11 @@ def test_bad_pose_kind_and_level_are_refused(tmp_path):
 
 
 def _child(path: Path, n: int, pause: int, mode: str) -> subprocess.Popen:
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(HERE), *sys.path])}
+    root = HERE.parents[1]  # tests.support is importable from the repository root
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(root), *sys.path])}
+    child = "tests.support.recording_runs"
     return subprocess.Popen(
-        [sys.executable, str(HERE / "recording_runs.py"), str(path), str(n), str(pause), mode],
+        [sys.executable, "-m", child, str(path), str(n), str(pause), mode],
         stdout=subprocess.PIPE,
         text=True,
         env=env,
@@ -389,19 +391,25 @@ def test_ekm_map_lattice_and_decisions_with_the_whole_weight_matrices(tmp_path):
     assert list(data.scalars("ekm/winner")[1][:, 0]) == [5, 7]
 
 
-def test_a_viewer_that_is_not_there_neither_stalls_the_run_nor_starves_the_file(tmp_path):
-    path = tmp_path / "viewed.rrd"
+def _log_and_flush(rec, steps: int = 30) -> float:
+    """Seconds to log and flush ``steps`` poses one by one and close."""
     t0 = time.monotonic()
-    rec = Recorder.open("viewed", path=path, connect="rerun+http://127.0.0.1:9/proxy")
-    opened_s = time.monotonic() - t0
-    t0 = time.monotonic()
-    for step in range(30):
+    for step in range(steps):
         rec.set_step(step, step * 0.1)
         rec.log_pose("truth", Pose(step, 2 * step, 0.0))
         rec.flush()
     rec.close()
-    assert time.monotonic() - t0 < 3.0, "logging and flushing wait on the dead viewer"
-    assert opened_s < 15.0
+    return time.monotonic() - t0
+
+
+def test_a_viewer_that_is_not_there_neither_stalls_the_run_nor_starves_the_file(tmp_path):
+    path = tmp_path / "viewed.rrd"
+    alone_s = _log_and_flush(Recorder.open("alone", path=tmp_path / "alone.rrd"))
+    viewed_s = _log_and_flush(
+        Recorder.open("viewed", path=path, connect="rerun+http://127.0.0.1:9/proxy")
+    )
+    # a flush that waited on the dead viewer would take its 5 s connect timeout, 30 times over
+    assert viewed_s < alone_s + 5.0, "logging and flushing wait on the dead viewer"
     data = read_recording(path)
     assert data.complete and list(data.poses("truth")[0]) == list(range(30))
 

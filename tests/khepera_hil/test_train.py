@@ -12,25 +12,16 @@ import tty
 
 import numpy as np
 import pytest
-from command_runner import run_command
 
 from khepera_hil.commands import train
 from khepera_hil.dataset import DatasetError, DatasetWriter, Example, read_examples
 from khepera_hil.ekm import ExtendedKohonenMap
+from tests.support.command_runner import run_command
+from tests.support.trained import write_dataset
 
 
 def main(argv: list[str]) -> int:
     return run_command(train, argv)
-
-
-def write_dataset(path, n=400, seed=0):
-    rng = np.random.default_rng(seed)
-    with DatasetWriter(path) as writer:
-        for i in range(n):
-            wl, wr = (float(v) for v in rng.integers(0, 6, 2))
-            theta, delta = (wr - wl) * 8.0 / 53.0, 4.0 * (wl + wr)
-            writer.write(Example(wl, wr, theta, delta, 1.0, i, i + 1, 0, 0, 0, 0, 0, theta))
-    return path
 
 
 def test_train_writes_a_model_and_prints_its_quality(tmp_path, capsys):

@@ -7,8 +7,8 @@ import math
 import cv2
 import numpy as np
 import pytest
-from tracker_scenes import LAYOUT, camera, intrinsics_of
 
+from tests.support.tracker_scenes import LAYOUT, camera, intrinsics_of
 from vision.calibration import (
     CalibrationError,
     FloorCalibrator,

@@ -11,9 +11,9 @@ import cv2
 import numpy as np
 import pytest
 import yaml
-from tracker_scenes import camera, intrinsics_of
 
 from khepera_hil.robot import Pose
+from tests.support.tracker_scenes import camera, intrinsics_of
 from vision.calibration import CalibrationError, Intrinsics
 
 

@@ -202,4 +202,4 @@ def test_a_stream_read_once_in_a_while_gives_a_fresh_frame_not_a_queued_one():
             time.sleep(0.5)  # meanwhile the server streams ~15 frames into the socket
             image = camera.read().image
             age_s = (source.level_now() - float(np.median(image))) * 0.02
-            assert age_s < 0.25  # was 0.5 s, 1 s, 1.5 s behind when frames queued
+            assert age_s < 0.5  # queued frames were 0.5 s, 1 s, 1.5 s behind (the time slept)

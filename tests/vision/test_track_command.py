@@ -17,13 +17,13 @@ import time
 import cv2
 import numpy as np
 import pytest
-from tracker_scenes import LAYOUT, camera, intrinsics_of
 
 from khepera_hil.commands import calibrate, track
 from khepera_hil.robot import Point, Pose, wrap_angle
 from sim.board_views import render_board_views
 from sim.camera import CameraConfig, SyntheticCamera
 from sim.world_config import load_world
+from tests.support.tracker_scenes import LAYOUT, camera, intrinsics_of
 from vision.calibration import CalibrationError
 from vision.charuco import BoardSpec
 from vision.markers import aruco_dictionary

@@ -7,7 +7,13 @@ import math
 import cv2
 import numpy as np
 import pytest
-from tracker_scenes import (
+
+from khepera_hil.clock import SimClock
+from khepera_hil.robot import Frame, FrameDropped, FrameSource, Point, Pose, TrackingStatus
+from sim.camera import SyntheticCamera
+from sim.world import World
+from sim.world_config import load_world
+from tests.support.tracker_scenes import (
     LAYOUT,
     camera,
     errors,
@@ -16,12 +22,6 @@ from tracker_scenes import (
     intrinsics_of,
     random_poses,
 )
-
-from khepera_hil.clock import SimClock
-from khepera_hil.robot import Frame, FrameDropped, FrameSource, Point, Pose, TrackingStatus
-from sim.camera import SyntheticCamera
-from sim.world import World
-from sim.world_config import load_world
 from vision import tracker as tracker_module
 from vision.tracker import Detections, PoseFilter, Tracker
 

@@ -4,14 +4,13 @@ from __future__ import annotations
 
 import math
 
-from tracker_scenes import LAYOUT, intrinsics_of
-
 from khepera_hil.clock import SimClock
 from khepera_hil.robot import Point, Pose, wrap_angle
 from sim.camera import SyntheticCamera
 from sim.mjpeg import MjpegServer
 from sim.world import World
 from sim.world_config import load_world
+from tests.support.tracker_scenes import LAYOUT, intrinsics_of
 from vision.http_camera import HttpCamera
 from vision.sources import open_source
 from vision.tracker import Tracker

@@ -1,0 +1,1 @@
+"""Helpers several test modules share (fakes, scenes, runners); imported as ``tests.support``."""
