@@ -13,7 +13,6 @@ readable up to about its last second. A run without a recorder logs to the contr
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import json
 import math
 import sys
@@ -31,9 +30,9 @@ from khepera_hil.config import RecorderConfig
 from khepera_hil.recording.blueprint import default_blueprint
 from khepera_hil.recording.columns import ColumnBuffer, Stamp, time_indexes
 from khepera_hil.recording.frames import FrameEncoder
+from khepera_hil.recording.shapes import closed, jsonable, sensor_bars, winner_row
 from khepera_hil.recording.sinks import Streams, open_streams
 from khepera_hil.robot import (
-    BODY_RADIUS_MM,
     SENSOR_ANGLES_RAD,
     SENSOR_MAX,
     Frame,
@@ -51,7 +50,6 @@ POSE_KINDS = ("truth", "camera", "believed")
 LEVELS = ("TRACE", "DEBUG", "INFO", "WARN", "ERROR", "CRITICAL")
 
 ARROW_MM = 40.0
-BAR_MAX_MM = 60.0
 PATH_MIN_STEP_MM = 1.0
 POSE_COLORS = {"truth": (80, 200, 80), "camera": (60, 140, 255), "believed": (255, 150, 40)}
 
@@ -197,7 +195,7 @@ class Recorder(RunLog):
         self._static("world", rr.Transform3D(translation=[0.0, h_mm, 0.0], scale=[1.0, -1.0, 1.0]))
         outline = [[0.0, 0.0], [w_mm, 0.0], [w_mm, h_mm], [0.0, h_mm], [0.0, 0.0]]
         self._static("world/arena", rr.LineStrips2D([outline], colors=[(200, 200, 200)]))
-        strips = [_closed(np.asarray(o, dtype=np.float64)) for o in obstacles]
+        strips = [closed(np.asarray(o, dtype=np.float64)) for o in obstacles]
         self._static("world/obstacles", rr.LineStrips2D(strips, colors=[(230, 90, 60)]))
         self._static(
             "world/lamps",
@@ -280,13 +278,7 @@ class Recorder(RunLog):
         return None
 
     def _bars(self, name: str, pose: Pose, fractions: Sequence[float], color: tuple) -> None:
-        origins, vectors = [], []
-        for a_rad, f in zip(SENSOR_ANGLES_RAD, fractions, strict=False):
-            d = pose.theta_rad + a_rad
-            c, s = math.cos(d), math.sin(d)
-            origins.append([pose.x_mm + BODY_RADIUS_MM * c, pose.y_mm + BODY_RADIUS_MM * s])
-            length = BAR_MAX_MM * max(0.0, min(1.0, f))
-            vectors.append([length * c, length * s])
+        origins, vectors = sensor_bars(pose, fractions)
         self._row(
             f"world/robot/{name}",
             (self._rr.Arrows2D,),
@@ -360,7 +352,7 @@ class Recorder(RunLog):
         strips, labels = [], []
         for marker_id, corners in markers:
             pts = np.asarray(corners, dtype=np.float64).reshape(-1, 2) * scale
-            strips.append(_closed(pts))
+            strips.append(closed(pts))
             labels.append(str(marker_id))
         self._row(
             "camera/markers",
@@ -380,7 +372,7 @@ class Recorder(RunLog):
         matrices (one row per neuron), of which the winner's row is logged.
         """
         rr = self._rr
-        w_in, w_out = _winner_row(fan_in, winner), _winner_row(fan_out, winner)
+        w_in, w_out = winner_row(fan_in, winner), winner_row(fan_out, winner)
         q = np.asarray(query, dtype=np.float64).ravel()
         with self._lock:
             self._row("ekm/winner", (rr.Scalars,), scalars=float(winner))
@@ -472,7 +464,7 @@ class Recorder(RunLog):
 
     def log_summary(self, summary: Mapping[str, Any]) -> None:
         """What ran and its final numbers, as JSON on the static ``summary`` entity."""
-        text = json.dumps(summary, indent=2, sort_keys=True, default=_jsonable)
+        text = json.dumps(summary, indent=2, sort_keys=True, default=jsonable)
         rr = self._rr
         self._static(
             "summary",
@@ -540,27 +532,3 @@ class Recorder(RunLog):
             self._encoder.close()
             with contextlib.suppress(Exception):
                 self._stream.disconnect()
-
-
-def _winner_row(weights: Any, winner: int) -> np.ndarray:
-    a = np.asarray(weights, dtype=np.float64)
-    return (a[int(winner)] if a.ndim == 2 else a).ravel()
-
-
-def _closed(points: np.ndarray) -> np.ndarray:
-    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    if len(pts) > 2 and not np.allclose(pts[0], pts[-1]):
-        pts = np.vstack([pts, pts[:1]])
-    return pts
-
-
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, Path):
-        return str(value)
-    if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        return dataclasses.asdict(value)
-    return str(value)

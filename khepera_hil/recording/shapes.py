@@ -1,0 +1,57 @@
+"""What the recorder draws, computed apart from rerun: outlines, sensor bars, JSON values."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from khepera_hil.robot import BODY_RADIUS_MM, SENSOR_ANGLES_RAD, Pose
+
+BAR_MAX_MM = 60.0
+"""Length of a sensor bar at full scale."""
+
+
+def sensor_bars(
+    pose: Pose, fractions: Sequence[float]
+) -> tuple[list[list[float]], list[list[float]]]:
+    """Bars out of the body rim along each sensor's direction, ``fractions`` of full length."""
+    origins, vectors = [], []
+    for a_rad, f in zip(SENSOR_ANGLES_RAD, fractions, strict=False):
+        d = pose.theta_rad + a_rad
+        c, s = math.cos(d), math.sin(d)
+        origins.append([pose.x_mm + BODY_RADIUS_MM * c, pose.y_mm + BODY_RADIUS_MM * s])
+        length = BAR_MAX_MM * max(0.0, min(1.0, f))
+        vectors.append([length * c, length * s])
+    return origins, vectors
+
+
+def winner_row(weights: Any, winner: int) -> np.ndarray:
+    """The winner's weight vector: its row of a whole weight matrix, or the vector itself."""
+    a = np.asarray(weights, dtype=np.float64)
+    return (a[int(winner)] if a.ndim == 2 else a).ravel()
+
+
+def closed(points: np.ndarray) -> np.ndarray:
+    """An outline as a closed (N, 2) strip: the first point again at the end."""
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    if len(pts) > 2 and not np.allclose(pts[0], pts[-1]):
+        pts = np.vstack([pts, pts[:1]])
+    return pts
+
+
+def jsonable(value: Any) -> Any:
+    """A summary value JSON can write: numpy scalars and arrays, paths, dataclasses."""
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, Path):
+        return str(value)
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return dataclasses.asdict(value)
+    return str(value)
