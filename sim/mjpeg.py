@@ -42,6 +42,10 @@ TIMEOUT_S = 5.0
 _BUSY = b"HTTP/1.0 503 Service Unavailable\r\nContent-Length: 0\r\nConnection: close\r\n\r\n"
 
 
+_Request = socket.socket | tuple[bytes, socket.socket]
+"""What socketserver hands a server: a TCP connection (or a UDP datagram and its socket)."""
+
+
 def _turn_away(request: socket.socket) -> None:
     """Answer 503 without waiting: read what already came (closing on unread bytes would reset
     the connection before the client reads the answer), then write into the fresh buffer."""
@@ -66,9 +70,10 @@ class _BoundedServer(ThreadingHTTPServer):
         self._slots = threading.BoundedSemaphore(max_clients)
         super().__init__(address, handler)
 
-    def process_request(self, request: socket.socket, client_address: object) -> None:
+    def process_request(self, request: _Request, client_address: object) -> None:
         if not self._slots.acquire(blocking=False):
-            _turn_away(request)
+            if isinstance(request, socket.socket):  # a TCP server's requests always are
+                _turn_away(request)
             self.shutdown_request(request)
             return
         try:
@@ -77,7 +82,7 @@ class _BoundedServer(ThreadingHTTPServer):
             self._slots.release()
             raise
 
-    def process_request_thread(self, request: socket.socket, client_address: object) -> None:
+    def process_request_thread(self, request: _Request, client_address: object) -> None:
         try:
             super().process_request_thread(request, client_address)
         finally:
