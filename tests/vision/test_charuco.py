@@ -6,8 +6,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
-from tracker_scenes import camera
 
+from tests.support.tracker_scenes import camera
 from vision.calibration import CalibrationError
 from vision.charuco import BoardSpec, CharucoCalibrator, image_coverage, parse_board
 
