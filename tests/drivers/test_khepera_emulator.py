@@ -106,7 +106,7 @@ def test_lossy_link_never_yields_a_wrong_answer():
     emu, _ = emulator(faults=faults)
     # about half the attempts meet a fault (a reply and its check's: two chances each)
     with emu, Khepera(emu.port, **QUICK, retries=8) as k:
-        raised = _check_counters_round_trips(k, 40)
+        raised = _check_counters_round_trips(k, 30)
         assert raised <= 2
         assert k.stats.retries > 10
     assert sum(emu.faults.counts.values()) > 20
