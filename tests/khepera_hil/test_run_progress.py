@@ -59,7 +59,8 @@ def _events(rrd) -> list[str]:
 
 def test_ctrl_c_on_follow_light_records_an_interrupted_event_and_a_summary(tmp_path):
     rrd = tmp_path / "f.rrd"
-    argv = ["follow-light", "--emulator", "open", "--analytic", "--max-steps", "100000", *SMALL]
+    argv = ["follow-light", "--emulator", "open", "--analytic", "--max-steps", "100000"]
+    argv += ["--camera-size", "320x240"]  # its frames are only recorded: small ones will do
     code, rest = _run_until(
         [*argv, "--rrd", str(rrd)], tmp_path, r"follow-light: \d+/", 3, signal.SIGINT
     )
