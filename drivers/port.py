@@ -96,6 +96,11 @@ def open_message(port: str, e: BaseException) -> str:
         hint = " (join the port's group, e.g. `sudo usermod -aG dialout $USER`, and log in again)"
     elif "lock" in text.lower() or "busy" in text.lower():
         hint = " (another program has the port open)"
+        if port.startswith("/dev/pts/"):
+            hint = (
+                " (another program has the port open, or had it and was killed: a pseudo-terminal"
+                " stays exclusive until the program serving it, e.g. the emulator, restarts)"
+            )
     elif port.startswith("emulator://"):
         hint = (
             " (emulator:// ports live only inside the process that made the Emulator; from"

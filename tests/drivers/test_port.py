@@ -71,3 +71,5 @@ def test_open_messages_name_the_likely_fix():
     assert "usermod" in open_message("/dev/ttyUSB0", OSError(13, "Permission denied"))
     assert "another program" in open_message("/dev/ttyUSB0", OSError(16, "Device or resource busy"))
     assert "khepera-hil emulate" in open_message("emulator://x", ValueError("no emulator"))
+    busy_pty = open_message("/dev/pts/7", OSError(16, "Device or resource busy"))
+    assert "was killed" in busy_pty and "restarts" in busy_pty
