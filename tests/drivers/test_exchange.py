@@ -56,7 +56,8 @@ def _hostile_run(calls: int, seed: int) -> tuple[int, int, Khepera]:
     hostility = Hostility(late=0.004, duplicate=0.02, silent=0.004, garbage=0.004, seed=seed)
     rng = random.Random(seed)
     answered = stale = 0
-    with HostileDevice(hostility) as robot, Khepera(robot.path, **FAST, retries=5) as k:
+    quick = {**FAST, "timeout_margin_s": 0.015, "quiet_s": 0.01}  # a fault costs ~2 timeouts
+    with HostileDevice(hostility) as robot, Khepera(robot.path, **quick, retries=5) as k:
         for _ in range(calls):
             ok, wrong = _tagged(k, robot, rng)
             answered += ok
@@ -67,7 +68,7 @@ def _hostile_run(calls: int, seed: int) -> tuple[int, int, Khepera]:
 
 
 def test_a_hostile_robot_never_gets_a_stale_value_through():
-    calls = 1200
+    calls = 1500
     answered, stale, k = _hostile_run(calls, seed=3)
     assert stale == 0
     assert answered > 0.95 * calls and k.stats.retries > 10  # faults happened and were survived
