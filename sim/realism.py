@@ -16,6 +16,8 @@ from typing import Any
 
 import numpy as np
 
+from drivers.protocol import BAUD_RATES
+
 __all__ = ["PRESETS", "Realism", "realism_from_table", "realism_named"]
 
 
@@ -27,12 +29,41 @@ def _integer(v: Any) -> bool:
     return not isinstance(v, bool) and isinstance(v, int)
 
 
-def _positive(v: Any) -> bool:
-    return _number(v) and v > 0
+def _within(lo: float, hi: float, *, below_hi: bool = False) -> Any:
+    def ok(v: Any) -> bool:
+        return _number(v) and lo <= v and (v < hi if below_hi else v <= hi)
+
+    return ok
 
 
-def _nonnegative(v: Any) -> bool:
-    return _number(v) and v >= 0
+def _optional(ok: Any) -> Any:
+    return lambda v: v is None or ok(v)
+
+
+def _positive_up_to(hi: float) -> Any:
+    return lambda v: _number(v) and 0 < v <= hi
+
+
+_CHECKS: dict[str, tuple[Any, str]] = {
+    "camera_fps": (_optional(_positive_up_to(1000.0)), "in (0, 1000] frames a second or unset"),
+    "latency_s": (_within(0.0, 10.0), "0..10 s"),
+    "latency_jitter_s": (_within(0.0, 1.0), "0..1 s"),
+    "drop_rate": (_within(0.0, 1.0, below_hi=True), "in [0, 1)"),
+    "jpeg_quality": (
+        _optional(lambda v: _integer(v) and 1 <= v <= 100),
+        "an integer 1..100 or unset",
+    ),
+    "exposure_s": (_optional(_within(0.0, 1.0)), "0..1 s or unset"),
+    "motor_tau_s": (_within(0.0, 10.0), "0..10 s"),
+    "wheel_gain_spread": (_within(0.0, 0.3, below_hi=True), "in [0, 0.3)"),
+    "baud": (
+        _optional(lambda v: _integer(v) and v in BAUD_RATES),
+        f"one of {', '.join(map(str, BAUD_RATES))} or unset",
+    ),
+    "firmware_delay_s": (_within(0.0, 10.0), "0..10 s"),
+    "estimated_intrinsics": (lambda v: isinstance(v, bool), "true or false"),
+}
+"""Each field's check and its allowed range, as the error message says it."""
 
 
 @dataclass(frozen=True)
@@ -63,25 +94,10 @@ class Realism:
     """The tracker uses intrinsics estimated from rendered board views, not the true ones."""
 
     def __post_init__(self) -> None:
-        checks = {
-            "camera_fps": self.camera_fps is None or _positive(self.camera_fps),
-            "latency_s": _nonnegative(self.latency_s),
-            "latency_jitter_s": _nonnegative(self.latency_jitter_s),
-            "drop_rate": _number(self.drop_rate) and 0.0 <= self.drop_rate < 1.0,
-            "jpeg_quality": self.jpeg_quality is None
-            or (_integer(self.jpeg_quality) and 1 <= self.jpeg_quality <= 100),
-            "exposure_s": self.exposure_s is None or _nonnegative(self.exposure_s),
-            "motor_tau_s": _nonnegative(self.motor_tau_s),
-            "wheel_gain_spread": _number(self.wheel_gain_spread)
-            and 0.0 <= self.wheel_gain_spread < 0.3,
-            "baud": self.baud is None or (_integer(self.baud) and self.baud > 0),
-            "firmware_delay_s": _nonnegative(self.firmware_delay_s),
-            "estimated_intrinsics": isinstance(self.estimated_intrinsics, bool),
-        }
-        bad = [name for name, ok in checks.items() if not ok]
-        if bad:
-            values = ", ".join(f"{n}={getattr(self, n)!r}" for n in bad)
-            raise ValueError(f"bad realism: {values}")
+        for name, (ok, allowed) in _CHECKS.items():
+            value = getattr(self, name)
+            if not ok(value):
+                raise ValueError(f"{name} must be {allowed}, got {value!r}")
         if self.camera_fps is None and (self.latency_s or self.drop_rate):
             raise ValueError("realism: latency and dropped frames need camera_fps")
 

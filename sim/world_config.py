@@ -78,6 +78,20 @@ def _check_inside(obstacle: Obstacle, index: int, w_mm: float, h_mm: float) -> N
         )
 
 
+def _check_lamp_near(lamp: Lamp, index: int, w_mm: float, h_mm: float) -> None:
+    """A lamp may stand outside the arena (a window, a lamp on a stand), but not beyond one
+    arena size from its walls: farther it lights nothing and is a typing mistake."""
+    points = [("x_mm", "y_mm", Point(lamp.x_mm, lamp.y_mm))]
+    points += [(f"path[{k}] x", f"path[{k}] y", p) for k, p in enumerate(lamp.path)]
+    for x_key, y_key, p in points:
+        for key, v, size in ((x_key, p.x_mm, w_mm), (y_key, p.y_mm, h_mm)):
+            if not -size <= v <= 2 * size:
+                raise ValueError(
+                    f"lamp #{index + 1} {key} = {v:g} is more than one arena size outside "
+                    f"the arena (allowed {-size:g}..{2 * size:g} mm)"
+                )
+
+
 @dataclass(frozen=True)
 class RobotParams:
     """A robot's mechanics: axle, body, pulse size, per-wheel ground factor and speed noise."""
@@ -198,6 +212,8 @@ class WorldConfig:
             if not isinstance(o, Circle | Box | Segment):
                 raise ValueError(f"obstacles must be Circle, Box or Segment, got {o!r}")
             _check_inside(o, i, self.arena_w_mm, self.arena_h_mm)
+        for i, lamp in enumerate(self.lamps):
+            _check_lamp_near(lamp, i, self.arena_w_mm, self.arena_h_mm)
         if not isinstance(self.realism, Realism):
             raise ValueError(f"realism must be a Realism, got {self.realism!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:

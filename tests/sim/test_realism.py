@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import pytest
 
 from sim.realism import PRESETS, Realism, realism_from_table, realism_named
@@ -56,10 +58,10 @@ def test_table_takes_a_preset_and_overrides(tmp_path):
         ({"preset": "office"}, "unknown realism 'office'"),
         ({"preset": 3}, "preset must be a name"),
         ({"latency": 0.1}, "unknown key 'latency'"),
-        ({"drop_rate": 1.5}, "drop_rate=1.5"),
-        ({"jpeg_quality": 0}, "jpeg_quality=0"),
+        ({"drop_rate": 1.5}, r"drop_rate must be in \[0, 1\), got 1.5"),
+        ({"jpeg_quality": 0}, "jpeg_quality must be an integer 1..100 or unset, got 0"),
         ({"latency_s": 0.1}, "need camera_fps"),
-        ({"baud": "fast"}, "baud='fast'"),
+        ({"baud": "fast"}, "baud must be one of 9600, .*115200 or unset, got 'fast'"),
     ],
 )
 def test_bad_tables_say_what_is_wrong(tmp_path, table, message):
@@ -70,5 +72,37 @@ def test_bad_tables_say_what_is_wrong(tmp_path, table, message):
 def test_a_bad_realism_table_in_a_world_file_names_the_file(tmp_path):
     world = tmp_path / "w.toml"
     world.write_text("[realism]\nmotor_tau_s = -1\n")
-    with pytest.raises(ValueError, match=r"w.toml.*\[realism\].*motor_tau_s=-1"):
+    with pytest.raises(
+        ValueError, match=r"w.toml: \[realism\]: motor_tau_s must be 0..10 s, got -1$"
+    ):
         load_world(world)
+
+
+@pytest.mark.parametrize(
+    ("key", "value", "allowed"),
+    [
+        ("camera_fps", "inf", r"in \(0, 1000\] frames a second or unset"),
+        ("camera_fps", "1e6", r"in \(0, 1000\] frames a second or unset"),
+        ("latency_s", "1e9", "0..10 s"),
+        ("latency_s", "nan", "0..10 s"),
+        ("latency_jitter_s", "5", "0..1 s"),
+        ("drop_rate", "-0.1", r"in \[0, 1\)"),
+        ("jpeg_quality", "101", "an integer 1..100 or unset"),
+        ("exposure_s", "inf", "0..1 s or unset"),
+        ("motor_tau_s", "1e300", "0..10 s"),
+        ("wheel_gain_spread", "0.5", r"in \[0, 0.3\)"),
+        ("baud", "1234", "one of 9600, 19200, 38400, 57600, 115200 or unset"),
+        ("baud", "1e9", "one of 9600, 19200, 38400, 57600, 115200 or unset"),
+        ("firmware_delay_s", "inf", "0..10 s"),
+        ("estimated_intrinsics", "1", "true or false"),
+    ],
+)
+def test_every_realism_field_is_finite_and_bounded(tmp_path, key, value, allowed):
+    """Each key of a world file's [realism] table: one line naming the file, key and range."""
+    world = tmp_path / "w.toml"
+    world.write_text(f'[realism]\npreset = "lab"\n{key} = {value}\n')
+    with pytest.raises(ValueError) as e:
+        load_world(world)
+    message = str(e.value)
+    assert "\n" not in message
+    assert re.search(rf"w\.toml: \[realism\]: {key} must be {allowed}, got ", message), message

@@ -80,6 +80,12 @@ ambient_background = 0.0
     assert cfg.sensors.ambient_background == 0.0
 
 
+def test_a_lamp_outside_the_arena_within_one_arena_size_is_allowed(tmp_path: Path):
+    f = tmp_path / "window.toml"
+    f.write_text("[[lamps]]\nx_mm = -900\ny_mm = 1400\n")  # a lamp by a window, off the floor
+    assert load_world(f).lamps == (Lamp(-900, 1400),)
+
+
 @pytest.mark.parametrize(
     ("text", "words"),
     [
@@ -112,6 +118,18 @@ ambient_background = 0.0
         (
             "[[obstacles]]\ntype = 'segment'\nx0_mm = 100\ny0_mm = -50\nx1_mm = 100\ny1_mm = 50",
             ["obstacle #1", "outside the arena"],
+        ),
+        (
+            "[[lamps]]\nx_mm = 500\ny_mm = 300\n[[lamps]]\nx_mm = 2500\ny_mm = 300",
+            ["lamp #2 x_mm = 2500", "more than one arena size", "allowed -1000..2000 mm"],
+        ),
+        (
+            "[[lamps]]\nx_mm = 500\ny_mm = -800",
+            ["lamp #1 y_mm = -800", "allowed -750..1500 mm"],
+        ),
+        (
+            "[[lamps]]\nx_mm = 500\ny_mm = 300\nspeed_mm_s = 10\npath = [[500, 400], [1e6, 0]]",
+            ["lamp #1 path[1] x = 1e+06", "allowed -1000..2000 mm"],
         ),
     ],
 )
