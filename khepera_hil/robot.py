@@ -105,6 +105,8 @@ class TrackingStatus(StrEnum):
     OK = "ok"
     NOT_SEEN = "not_seen"
     AMBIGUOUS = "ambiguous"
+    OUTSIDE_ARENA = "outside_arena"
+    """The robot marker maps far outside the arena: a wrong layout or a stray marker."""
     NO_CALIBRATION = "no_calibration"
     NO_FRAME = "no_frame"
 

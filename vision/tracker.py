@@ -38,6 +38,8 @@ Roi = tuple[int, int, int, int]
 _CORNER_ANGLES_RAD = np.radians([45.0, -45.0, -135.0, 135.0])
 COARSE_MIN_SIDE_PX = 960
 """Frames at least this wide (or high) are searched whole at half resolution first."""
+OUTSIDE_MARGIN_MM = 100.0
+"""A robot pose farther than this outside the arena is refused (the body never leaves it)."""
 _SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_MAX_ITER + cv2.TERM_CRITERIA_EPS, 30, 0.01)
 
 
@@ -364,6 +366,16 @@ class Tracker:
             notes.insert(0, f"{len(robots)} robot markers (id {self.layout.robot_id}) seen")
             return self._result(t_s, None, target, TrackingStatus.AMBIGUOUS, notes, index)
         pose = self._pose(mapping, robots[0])
+        outside_mm = self._outside_mm(pose)
+        if outside_mm > OUTSIDE_MARGIN_MM:
+            w, h = self.layout.arena_w_mm, self.layout.arena_h_mm
+            notes.insert(
+                0,
+                f"robot marker maps to ({pose.x_mm:.0f}, {pose.y_mm:.0f}) mm, {outside_mm:.0f} mm "
+                f"outside the arena 0..{w:g} x 0..{h:g} mm (more than {OUTSIDE_MARGIN_MM:g} mm): "
+                "a wrong layout or a stray marker",
+            )
+            return self._result(t_s, None, target, TrackingStatus.OUTSIDE_ARENA, notes, index)
         self._filter.update(pose, t_s)
         return self._result(t_s, pose, target, TrackingStatus.OK, notes, index)
 
@@ -374,6 +386,12 @@ class Tracker:
         angles = np.arctan2(v[:, 1], v[:, 0]) - _CORNER_ANGLES_RAD
         theta = math.atan2(np.sin(angles).sum(), np.cos(angles).sum())
         return Pose(float(centre[0]), float(centre[1]), wrap_angle(theta))
+
+    def _outside_mm(self, pose: Pose) -> float:
+        """How far the robot's centre is outside the layout's arena (0 inside)."""
+        dx = max(0.0, -pose.x_mm, pose.x_mm - self.layout.arena_w_mm)
+        dy = max(0.0, -pose.y_mm, pose.y_mm - self.layout.arena_h_mm)
+        return math.hypot(dx, dy)
 
     def _result(
         self,

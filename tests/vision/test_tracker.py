@@ -388,3 +388,25 @@ def test_a_robot_moved_by_hand_is_found_again_with_the_floor_mapping_kept():
     assert obs.ok and tracker.detections.full_frame
     assert math.hypot(obs.robot.x_mm - moved.x_mm, obs.robot.y_mm - moved.y_mm) < 1.5
     assert obs.target.distance_to(target) < 1.0
+
+
+@pytest.mark.parametrize(
+    ("pose", "inside"),
+    [
+        (Pose(1300.0, 375.0, 0.0), False),
+        (Pose(-200.0, 375.0, 1.0), False),
+        (Pose(1050.0, 375.0, 0.0), True),  # within the margin: a tracking error, not a mistake
+    ],
+    ids=["300 mm right", "200 mm left", "50 mm right"],
+)
+def test_a_robot_marker_far_outside_the_arena_gives_no_pose(pose, inside):
+    cam = camera()
+    tracker = Tracker(LAYOUT, intrinsics_of(cam))
+    obs = tracker.track(frame(cam.render(pose, None), 0))
+    if inside:
+        assert obs.ok and obs.robot.point.distance_to(pose.point) < 2.0
+        return
+    assert obs.status is TrackingStatus.OUTSIDE_ARENA and obs.robot is None and not obs.ok
+    assert "outside the arena 0..1000 x 0..750 mm" in obs.detail
+    assert f"({pose.x_mm:.0f}, 375) mm" in obs.detail
+    assert tracker.smoothed is None  # nor does it reach the filter
