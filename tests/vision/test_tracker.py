@@ -393,14 +393,14 @@ def test_a_robot_moved_by_hand_is_found_again_with_the_floor_mapping_kept():
 @pytest.mark.parametrize(
     ("pose", "inside"),
     [
-        (Pose(1300.0, 375.0, 0.0), False),
-        (Pose(-200.0, 375.0, 1.0), False),
+        (Pose(1200.0, 375.0, 0.0), False),
+        (Pose(-150.0, 375.0, 1.0), False),
         (Pose(1050.0, 375.0, 0.0), True),  # within the margin: a tracking error, not a mistake
     ],
-    ids=["300 mm right", "200 mm left", "50 mm right"],
+    ids=["200 mm right", "150 mm left", "50 mm right"],
 )
 def test_a_robot_marker_far_outside_the_arena_gives_no_pose(pose, inside):
-    cam = camera()
+    cam = fresh_camera()  # its own: the view ends not far beyond the arena
     tracker = Tracker(LAYOUT, intrinsics_of(cam))
     obs = tracker.track(frame(cam.render(pose, None), 0))
     if inside:
