@@ -96,6 +96,7 @@ class SyntheticCamera(FrameSource):
             self._frames = FrameCache(self._model)
             self._noise: NoisePool | None = None
             self._target: tuple[Point, Patch | None] | None = None
+            self._lamps: dict[Point, Sprite | None] = {}
 
     def bump(
         self,
@@ -189,7 +190,7 @@ class SyntheticCamera(FrameSource):
             if lamps is None:
                 lamps = self.world.lamp_positions() if self.world is not None else []
             sprites = [self._target_sprite(target)] if target is not None else []
-            sprites += [self._lamp_sprite(lamp) for lamp in lamps]
+            sprites += [self._lamp(lamp) for lamp in lamps]
             if robot is not None:
                 exposure = cfg.exposure_s if exposure_s is None else exposure_s
                 sprites.append(self._robot_sprite(self._exposure_poses(robot, velocity, exposure)))
@@ -363,6 +364,14 @@ class SyntheticCamera(FrameSource):
     def _composite(self, canvas: np.ndarray, patch: Patch | None, *, lit: bool = True) -> None:
         """Lay a patch over the canvas ("over" operator), lit by the uneven light."""
         composite(canvas, patch, self._model.gain if lit else None)
+
+    def _lamp(self, lamp: Point) -> Sprite | None:
+        """A lamp's sprite, kept while it stays put (the last few positions of moving ones)."""
+        if lamp not in self._lamps:
+            if len(self._lamps) > 8:
+                self._lamps.clear()
+            self._lamps[lamp] = self._lamp_sprite(lamp)
+        return self._lamps[lamp]
 
     def _lamp_sprite(self, lamp: Point) -> Sprite | None:
         """A lamp: a bright glow on the floor (placed to the pixel) around a near-white bulb."""

@@ -61,9 +61,18 @@ class NoisePool:
         if self.sigma <= 0:
             return image.copy()
         span = h * w
-        start = int(np.random.default_rng(frame_seed(self.seed, n)).integers(len(self._up) - span))
+        start = _mix(self.seed, n) % (len(self._up) - span)
         up = self._up[start : start + span].reshape(h, w, 3)
         down = self._down[start : start + span].reshape(h, w, 3)
         out = cv2.add(image, up)
         cv2.subtract(out, down, dst=out)
         return out
+
+
+def _mix(seed: int, n: int) -> int:
+    """A well-mixed 64-bit number from (seed, frame number): splitmix64's finaliser, far cheaper
+    per frame than a seeded generator."""
+    x = (seed * 0x9E3779B97F4A7C15 + (n + 1) * 0xBF58476D1CE4E5B9) & 0xFFFFFFFFFFFFFFFF
+    x = ((x ^ (x >> 30)) * 0xBF58476D1CE4E5B9) & 0xFFFFFFFFFFFFFFFF
+    x = ((x ^ (x >> 27)) * 0x94D049BB133111EB) & 0xFFFFFFFFFFFFFFFF
+    return x ^ (x >> 31)
