@@ -16,6 +16,9 @@ import numpy as np
 from khepera_hil.summary import NEAR_MM, SUCCESS_MM, ConditionStats, Summary
 from khepera_hil.trials import Trial
 
+ERROR_RANGE_MM = (0.3, 1000.0)
+"""The error axis of every panel, so conditions compare at a glance."""
+
 
 def _pyplot():
     import matplotlib
@@ -70,17 +73,22 @@ def plot_error_vs_distance(
 ) -> Path:
     """Each run's final error against its start-target distance, one panel per condition."""
     plt = _pyplot()
+    from matplotlib.ticker import FuncFormatter, NullFormatter
+
     cols = 3
     rows = -(-len(conditions) // cols)
     fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.0 * rows), squeeze=False)
     for ax, name in zip(axes.flat, conditions, strict=False):
         runs = [t for t in trials if t.condition == name]
         d = np.array([t.distance_mm for t in runs])
-        e = np.maximum([t.error_mm for t in runs], 0.1)
+        e = np.clip([t.error_mm for t in runs], *ERROR_RANGE_MM)
         ax.scatter(d, e, s=7, alpha=0.5, color="C0", label="one run")
         for radius, style in ((SUCCESS_MM, "--"), (NEAR_MM, ":")):
             ax.axhline(radius, ls=style, color="k", lw=0.8, label=f"{radius:g} mm")
         ax.set_yscale("log")
+        ax.set_ylim(ERROR_RANGE_MM)
+        ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _pos: f"{v:g}"))
+        ax.yaxis.set_minor_formatter(NullFormatter())
         ax.set_title(name, fontsize=9)
         ax.set_xlabel("start-target distance (mm)", fontsize=8)
         ax.set_ylabel("final error (mm)", fontsize=8)
