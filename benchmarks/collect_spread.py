@@ -31,9 +31,13 @@ from sim.world_config import load_world
 TARGET_RATIO = 1.5
 
 
-def spreads(path: Path) -> dict[tuple[int, int], tuple[float, float, int]]:
-    """Per speed pair: (std of theta, std of delta, count)."""
+def spreads(path: Path, per_dt: bool = False) -> dict[tuple[int, int], tuple[float, float, int]]:
+    """Per speed pair: (std of theta, std of delta, count); ``per_dt`` scales each example to
+    the nominal 1 s by its measured ``dt_s`` first."""
     X, Y = read_examples(path)
+    if per_dt:
+        dt = np.loadtxt(path, delimiter=",", skiprows=1, usecols=_col(path, "dt_s"))
+        Y = Y / dt[:, None]
     out = {}
     for pair in sorted({(int(a), int(b)) for a, b in X}):
         rows = Y[(X[:, 0] == pair[0]) & (X[:, 1] == pair[1])]
@@ -71,6 +75,7 @@ def main() -> int:
         )
         hil_s = run(hil, hil_csv, **_n(args))
         sim, real = spreads(sim_csv), spreads(hil_csv)
+        real_per_dt = spreads(hil_csv, per_dt=True)
         hil_dt = np.loadtxt(hil_csv, delimiter=",", skiprows=1, usecols=_col(hil_csv, "dt_s"))
         hil_t = np.loadtxt(hil_csv, delimiter=",", skiprows=1, usecols=_col(hil_csv, "t_end_s"))
     print(
@@ -91,6 +96,10 @@ def main() -> int:
         )
     verdict = "met" if worst <= TARGET_RATIO else "NOT met"
     print(f"worst ratio {worst:.2f} (target <= {TARGET_RATIO}): {verdict}")
+    per_dt = max(max(real_per_dt[p][0] / sim[p][0], real_per_dt[p][1] / sim[p][1]) for p in sim)
+    print(f"with each example scaled by its measured dt_s: worst ratio {per_dt:.2f}")
+    for pair, (lt, ld, _) in real_per_dt.items():
+        print(f"  {pair}: sd theta {lt * 1e3:.2f} mrad, sd delta {ld:.3f} mm")
     return 0
 
 
