@@ -5,7 +5,8 @@ Both render the shipped default world (obstacles, a lamp's glow) with a robot dr
 ``SyntheticCamera.read`` does every frame. The full render (``CameraConfig(cached=False)``) is
 the renderer as it was: every layer drawn, the whole frame remapped through the lens, fresh
 noise. The cached one redoes only what moved and draws its noise from a pool. Runs alternate,
-best of REPEATS each, so load on a shared machine hits both alike. Also shown: a bare
+best of REPEATS each, so load on a shared machine hits both alike; one OpenCV thread, as in
+the experiments' workers. Also shown: a bare
 full-frame ``cv2.warpPerspective`` (the least a renderer that warps the frame once could cost)
 and the first frame (camera set-up). Target: cached >= 4x faster at 1280x720; exits 1 if
 missed.
@@ -139,6 +140,7 @@ def print_accuracy() -> None:
 
 
 def main(argv: list[str]) -> int:
+    cv2.setNumThreads(1)  # one core, as the experiments' worker processes render
     print(
         f"synthetic camera render, {FRAMES} frames x best of {REPEATS}, "
         f"cv2 threads {cv2.getNumThreads()}, the default world"

@@ -189,6 +189,8 @@ class SyntheticCamera(FrameSource):
             cfg = self.config
             if lamps is None:
                 lamps = self.world.lamp_positions() if self.world is not None else []
+            if not cfg.cached:  # the full render redoes every layer, as it always did
+                self._target, self._lamps = None, {}
             sprites = [self._target_sprite(target)] if target is not None else []
             sprites += [self._lamp(lamp) for lamp in lamps]
             if robot is not None:
@@ -354,11 +356,15 @@ class SyntheticCamera(FrameSource):
         layer = self._warp_card(
             self.layout.robot_id, pose.point, pose.theta_rad, self.layout.robot_height_mm, roi
         )
-        under = body.astype(np.float32)  # the body, seen where the card lets it through
-        through = 1.0 - layer[..., 3] / 255.0
+        h, w = body.shape[:2]  # the body is drawn only in its hull's box: blend just there
+        x0, y0 = np.floor(hull.reshape(-1, 2).min(axis=0)).astype(int) - 2
+        x1, y1 = np.ceil(hull.reshape(-1, 2).max(axis=0)).astype(int) + 3
+        box = (slice(max(y0, 0), min(y1, h)), slice(max(x0, 0), min(x1, w)))
+        under = body[box].astype(np.float32)  # the body, seen where the card lets it through
+        through = 1.0 - layer[box][..., 3] / 255.0
         for c in range(4):  # channel by channel: a broadcast over 4 channels is much slower
             under[..., c] *= through
-        layer += under
+        layer[box] += under
         return layer
 
     def _composite(self, canvas: np.ndarray, patch: Patch | None, *, lit: bool = True) -> None:
