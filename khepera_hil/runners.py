@@ -21,7 +21,8 @@ TrialProgress = Callable[[int, int], None]
 
 
 class DaskUnavailable(RuntimeError):
-    """``--dask`` was given but dask.distributed is not installed (the ``dask`` extra)."""
+    """``--dask`` was given but dask.distributed is not installed (the ``dask`` extra), or its
+    scheduler cannot be reached."""
 
 
 @dataclass(frozen=True)
@@ -97,7 +98,7 @@ def local_executor(workers: int) -> Iterator[Executor]:
 
 
 @contextlib.contextmanager
-def dask_executor(address: Any) -> Iterator[Executor]:
+def dask_executor(address: Any, timeout_s: float = 10.0) -> Iterator[Executor]:
     """The workers of the Dask scheduler at ``address`` (or a ``LocalCluster`` object)."""
     try:
         from distributed import Client
@@ -105,7 +106,11 @@ def dask_executor(address: Any) -> Iterator[Executor]:
         raise DaskUnavailable(
             "--dask needs dask.distributed: pip install 'khepera-hil[dask]'"
         ) from None
-    with Client(address) as client:
+    try:
+        client = Client(address, timeout=timeout_s)
+    except (OSError, TimeoutError) as e:
+        raise DaskUnavailable(f"cannot reach the Dask scheduler at {address}: {e}") from None
+    with client:
         client.run(one_opencv_thread)
         yield client.get_executor()
 

@@ -22,7 +22,8 @@ from khepera_hil.commands._options import add_frame_args, frame_config
 from khepera_hil.sweep import VARIABLES
 
 if TYPE_CHECKING:
-    from khepera_hil.experiments import Fig6Result, Fig7Result
+    from khepera_hil.experiments import ExperimentConfig, Fig6Result, Fig7Result, Sweep
+    from khepera_hil.progress import Progress
 
 FIGURES = ("fig6", "fig4", "fig7")
 
@@ -137,6 +138,7 @@ def run(args: argparse.Namespace) -> int:
     from khepera_hil import experiments as ex
     from khepera_hil.commands._report import describe_recordings
     from khepera_hil.progress import Progress
+    from khepera_hil.runners import DaskUnavailable
 
     if args.no_record and args.record_dir:
         args.parser.error("give either --record-dir or --no-record, not both")
@@ -168,9 +170,31 @@ def run(args: argparse.Namespace) -> int:
         time_scale=args.time_scale,
     )
     bar = Progress(f"experiment {args.figure}", unit="trial")
-    progress = bar.note
     say = _human_text(args.json)
     started = time.time()
+    try:
+        result = _run_figure(args, config, sweep, chosen, bar, say)
+    except DaskUnavailable as e:
+        args.parser.exit(2, f"khepera-hil experiment: {e}\n")
+    if record_dir is not None:
+        say(describe_recordings(record_dir, since=started))
+    if args.json:
+        print(json.dumps(result, indent=2))
+    return 0
+
+
+def _run_figure(
+    args: argparse.Namespace,
+    config: ExperimentConfig,
+    sweep: Sweep,
+    chosen: tuple[Any, Any],
+    bar: Progress,
+    say: Callable[[str], None],
+) -> dict[str, Any]:
+    """Run the figure asked for and print its table; its results as plain data."""
+    from khepera_hil import experiments as ex
+
+    out, progress = Path(args.out), bar.note
     result: dict[str, Any]
     if args.figure == "fig6":
         with bar:
@@ -202,11 +226,7 @@ def run(args: argparse.Namespace) -> int:
         )
         say(describe_fig7(fig7, out))
         result = fig7.to_dict()
-    if record_dir is not None:
-        say(describe_recordings(record_dir, since=started))
-    if args.json:
-        print(json.dumps(result, indent=2))
-    return 0
+    return result
 
 
 def _conditions(args: argparse.Namespace) -> tuple[dict[str, Any], dict[str, Any]]:

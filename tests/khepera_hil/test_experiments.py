@@ -417,3 +417,12 @@ def test_fig4_refuses_sweeps(capsys, tmp_path):
     with pytest.raises(SystemExit) as e:
         main(["experiment", "fig4", "--out", str(tmp_path), "--seeds", "0-1"])
     assert e.value.code == 2 and "fig6 and fig7" in capsys.readouterr().err
+
+
+def test_an_unreachable_dask_scheduler_is_one_line(capsys, tmp_path):
+    argv = ["experiment", "fig6", "--out", str(tmp_path), "--dask", "tcp://127.0.0.1:9"]
+    with pytest.raises(SystemExit) as e:
+        main([*argv, "--pairs", "1", "--examples", "10", "--conditions", "camera"])
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and "cannot reach the Dask scheduler at tcp://127.0.0.1:9" in err
+    assert "Traceback" not in err and not (tmp_path / "fig6.json").exists()
