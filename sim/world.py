@@ -48,6 +48,7 @@ from sim.world_sensors import (
     ir_distance_response,
     lamp_irradiance,
 )
+from sim.world_slide import slide
 
 __all__ = ["SENSOR_RIM_ANGLES_RAD", "World"]
 
@@ -350,10 +351,31 @@ class World:
                 )
                 self._in_contact = False
             else:
-                h = min(step_s, remaining)
-                if not self._contact_step(dl * h / dt, dr * h / dt):
-                    h += self._turn_in_place(dl, dr, dt, remaining - h)
+                h = self._slide(dl, dr, dt, remaining)
+                if h == 0.0:
+                    h = min(step_s, remaining)
+                    if not self._contact_step(dl * h / dt, dr * h / dt):
+                        h += self._turn_in_place(dl, dr, dt, remaining - h)
             remaining -= h
+
+    def _slide(self, dl: float, dr: float, dt: float, left_s: float) -> float:
+        """Beside one straight wall with nothing else near, one long exact step along it
+        (:mod:`sim.world_slide`); the time used, 0.0 when the body must step 1 mm instead."""
+        r = self.config.robot
+        p = self._pose
+        wall = self._scene.lone_wall(p.x_mm, p.y_mm, r.body_radius_mm, _SKIN_MM + _STEP_MM)
+        if wall is None or wall.budget_mm - _SKIN_MM < _STEP_MM:
+            return 0.0
+        step = slide(p, (dl, dr, dt), left_s, wall, r.axle_mm, wall.budget_mm - _SKIN_MM)
+        if step is None:
+            return 0.0
+        self._pose, self._through = step.pose, step.through
+        if step.pushed:
+            self._collisions += not self._in_contact
+            self._in_contact = True
+        elif self.clearance_mm(self._pose.point) > _RELEASE_MM:
+            self._in_contact = False
+        return step.h_s
 
     def _turn_in_place(self, dl: float, dr: float, dt: float, left_s: float) -> float:
         """Held against something, the body only turns: turn it until its rim has moved

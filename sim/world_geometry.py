@@ -154,6 +154,46 @@ class Segment:
 Obstacle = Circle | Box | Segment
 
 
+@dataclass(frozen=True)
+class Wall:
+    """The one straight wall near a body, for long exact steps along it.
+
+    ``nx, ny`` is the unit normal from the body's centre toward the wall, ``gap_mm`` the gap
+    from the body's edge to it, ``budget_mm`` how far the centre may travel (along any path)
+    before anything else could touch the body or the wall's face could end under it.
+    """
+
+    nx: float
+    ny: float
+    gap_mm: float
+    budget_mm: float
+
+
+_CURVED = (math.nan, math.nan, math.inf)  # a post, a box corner, a segment end: no wall
+
+
+def _face(o: Obstacle, x: float, y: float) -> tuple[float, float, float]:
+    """(nx, ny, how far the foot may move before the face ends) of the nearest point of an
+    obstacle when it lies on a straight face, else _CURVED."""
+    if isinstance(o, Circle):
+        return _CURVED
+    if isinstance(o, Box):
+        qx, qy = o._nearest(x, y)
+        if (qx != x) == (qy != y):  # a corner, or inside the box
+            return _CURVED
+        if qx != x:
+            return (1.0 if qx > x else -1.0), 0.0, min(y - o.y0_mm, o.y1_mm - y)
+        return 0.0, (1.0 if qy > y else -1.0), min(x - o.x0_mm, o.x1_mm - x)
+    ex, ey = o.x1_mm - o.x0_mm, o.y1_mm - o.y0_mm
+    length = math.hypot(ex, ey)
+    t = ((x - o.x0_mm) * ex + (y - o.y0_mm) * ey) / (length * length)
+    qx, qy = o._nearest(x, y)
+    d = math.hypot(qx - x, qy - y)
+    if not 0.0 < t < 1.0 or d <= _EPS_MM:
+        return _CURVED
+    return (qx - x) / d, (qy - y) / d, min(t, 1.0 - t) * length
+
+
 def disc_outline(x_mm: float, y_mm: float, r_mm: float, n: int = 48) -> np.ndarray:
     """A closed polygon (n, 2) of ``n`` points around a disc (a post, the body, a lamp)."""
     a = np.linspace(0.0, math.tau, n, endpoint=False)
@@ -187,6 +227,22 @@ class Scene:
         for o in self.obstacles:
             d = min(d, o.distance_mm(x, y))
         return d
+
+    def lone_wall(self, x: float, y: float, radius_mm: float, near_mm: float) -> Wall | None:
+        """The straight wall within ``near_mm`` of a disc when it is the only thing that near
+        (an arena wall, a box face, a segment away from its ends); None otherwise."""
+        near = [
+            (x - radius_mm, -1.0, 0.0, math.inf),
+            (self.width_mm - x - radius_mm, 1.0, 0.0, math.inf),
+            (y - radius_mm, 0.0, -1.0, math.inf),
+            (self.height_mm - y - radius_mm, 0.0, 1.0, math.inf),
+        ]
+        near += [(o.distance_mm(x, y) - radius_mm, *_face(o, x, y)) for o in self.obstacles]
+        near.sort(key=lambda c: c[0])
+        gap, nx, ny, extent = near[0]
+        if gap > near_mm or math.isnan(nx):
+            return None
+        return Wall(nx, ny, gap, min(near[1][0], extent))
 
     def push_out(self, x: float, y: float, radius_mm: float) -> tuple[float, float, bool]:
         """Move a disc's centre out of every wall and obstacle it overlaps; (x, y, moved)."""
