@@ -6,7 +6,7 @@ turns, then sliding along the walls it meets); sliding 20 degrees into the botto
 most of its length; circling the arena, meeting walls, posts and box corners. The baseline is
 the same world stepping 1 mm of wheel travel per contact step everywhere (what it did before a
 held body was turned in place and a body beside one straight wall took long exact steps); the
-ratio is baseline time over new time, and the final poses must agree (within 0.05 mm where
+ratio is baseline time over new time (each the best of 3), and the final poses must agree (within 0.05 mm where
 1 mm steps round a corner or post, which are approximate themselves). Targets: at least 20x on
 the straight push and the slide; the others are printed for information. Exits non-zero when
 a target is missed.
@@ -57,15 +57,22 @@ SCENES = {  # start, speeds, simulated seconds, target ratio, poses agree within
 }
 
 
+REPEATS = 3
+
+
 def run(kind: type[World], start: Pose, speeds: tuple[int, int], s: float) -> tuple[float, Pose]:
-    clock = SimClock()
-    world = kind(load_world(), clock)
-    world.set_pose(start)
-    world.set_speed(*speeds)
-    t0 = time.perf_counter()
-    clock.sleep(s)
-    pose = world.pose()
-    return time.perf_counter() - t0, pose
+    """The best of ``REPEATS`` timings (the machine may be shared) and the final pose."""
+    best = math.inf
+    for _ in range(REPEATS):
+        clock = SimClock()
+        world = kind(load_world(), clock)
+        world.set_pose(start)
+        world.set_speed(*speeds)
+        t0 = time.perf_counter()
+        clock.sleep(s)
+        pose = world.pose()
+        best = min(best, time.perf_counter() - t0)
+    return best, pose
 
 
 def main() -> int:

@@ -240,7 +240,7 @@ class Scene:
         near += [(o.distance_mm(x, y) - radius_mm, *_face(o, x, y)) for o in self.obstacles]
         near.sort(key=lambda c: c[0])
         gap, nx, ny, extent = near[0]
-        if gap > near_mm or math.isnan(nx):
+        if gap > near_mm or math.isnan(nx) or near[1][0] <= near_mm:
             return None
         return Wall(nx, ny, gap, min(near[1][0], extent))
 

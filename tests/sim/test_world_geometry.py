@@ -70,3 +70,41 @@ def test_shapes_refuse_nonsense():
         Segment(1, 1, 1, 1)
     with pytest.raises(ValueError, match="finite"):
         Circle(math.nan, 0, 1)
+
+
+LONE = Scene(
+    1000.0,
+    750.0,
+    (Box(300.0, 300.0, 500.0, 400.0), Segment(700.0, 100.0, 700.0, 600.0), Circle(850, 650, 20)),
+)
+
+
+@pytest.mark.parametrize(
+    ("x", "y", "normal", "gap", "budget"),
+    [
+        (400.0, 28.0, (0.0, -1.0), 0.5, 300.0 - 28.0 - 27.5),  # the floor wall; the box above
+        (400.0, 299.0 - 27.5, (0.0, 1.0), 1.0, 100.0),  # under the box: its face ends 100 away
+        (701.0 + 27.5, 300.0, (-1.0, 0.0), 1.0, 200.0),  # right of the segment, 200 from an end
+    ],
+    ids=["arena wall", "box face", "segment"],
+)
+def test_the_lone_straight_wall_and_how_far_the_body_may_go(x, y, normal, gap, budget):
+    wall = LONE.lone_wall(x, y, 27.5, 2.0)
+    assert wall is not None
+    assert (wall.nx, wall.ny) == pytest.approx(normal)
+    assert wall.gap_mm == pytest.approx(gap) and wall.budget_mm == pytest.approx(budget)
+
+
+@pytest.mark.parametrize(
+    ("x", "y"),
+    [
+        (500.0, 375.0),  # nothing within reach
+        (28.0, 28.0),  # an arena corner: two walls
+        (500.0 + 20.0, 400.0 + 20.0),  # off the box's corner: curved
+        (700.0, 600.0 + 28.0),  # beyond the segment's end: curved
+        (850.0, 650.0 - 48.0),  # at the post
+    ],
+    ids=["free", "corner", "box corner", "segment end", "post"],
+)
+def test_no_lone_wall_where_the_contact_is_curved_or_double(x, y):
+    assert LONE.lone_wall(x, y, 27.5, 2.0) is None
