@@ -6,10 +6,10 @@ turns, then sliding along the walls it meets); sliding 20 degrees into the botto
 most of its length; circling the arena, meeting walls, posts and box corners. The baseline is
 the same world stepping 1 mm of wheel travel per contact step everywhere (what it did before a
 held body was turned in place and a body beside one straight wall took long exact steps); the
-ratio is baseline time over new time (each the best of 3), and the final poses must agree (within 0.05 mm where
-1 mm steps round a corner or post, which are approximate themselves). Targets: at least 20x on
-the straight push and the slide; the others are printed for information. Exits non-zero when
-a target is missed.
+ratio is baseline time over new time (each the best of 3), and the final poses must agree
+(within 0.05 mm where 1 mm steps round a corner or post, which are approximate themselves).
+Targets: at least 20x on the straight push and the slide; the others are printed for
+information. Exits non-zero when a target is missed.
 """
 
 from __future__ import annotations
