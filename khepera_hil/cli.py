@@ -18,6 +18,7 @@ import signal
 import sys
 import threading
 from collections.abc import Callable, Sequence
+from typing import NoReturn
 
 from khepera_hil import __version__, commands
 
@@ -49,8 +50,16 @@ def _terminate_by_exception() -> Callable[[], None]:
     return undo
 
 
+class _Parser(argparse.ArgumentParser):
+    """A parser whose usage errors are one line: what was wrong and where the help is (the
+    usage block argparse prints first buries the error on commands with many options)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="khepera-hil",
         description=(
             "Hardware-in-the-loop control of a K-Team Khepera: serial driver, overhead-camera "

@@ -115,8 +115,9 @@ def test_a_bad_option_value_is_a_one_line_usage_error(argv, message, capsys, tmp
     with pytest.raises(SystemExit) as e:
         main(argv)
     err = capsys.readouterr().err.strip().splitlines()
-    assert e.value.code == 2
-    assert err[-1].startswith(f"khepera-hil {argv[0]}: error: ") and message in err[-1]
+    assert e.value.code == 2 and len(err) == 1
+    assert err[0].startswith(f"khepera-hil {argv[0]}: error: ") and message in err[0]
+    assert err[0].endswith(f"(see khepera-hil {argv[0]} --help)")
     assert not any("Traceback" in line for line in err)
 
 
