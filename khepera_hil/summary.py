@@ -182,7 +182,7 @@ def compare(a: Sequence[Trial], b: Sequence[Trial], c: Comparison) -> PairedStat
         success_difference_ci95=_interval(success.difference_ci95),
         only_a=success.only_a,
         only_b=success.only_b,
-        mcnemar_p=_rounded(success.p_value, 6),
+        mcnemar_p=success.p_value,
         both_succeeded=len(both),
         path_ratio_median_difference=_rounded(float(np.median(diffs)) if diffs else None),
         path_ratio_median_difference_ci95=_interval(bootstrap_interval(diffs, np.median)),
@@ -289,5 +289,5 @@ def compare_follow(
         reach_difference_ci95=_interval(s.difference_ci95),
         only_a=s.only_a,
         only_b=s.only_b,
-        mcnemar_p=_rounded(s.p_value, 6),
+        mcnemar_p=s.p_value,
     )
