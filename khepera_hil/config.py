@@ -86,6 +86,8 @@ class RecorderConfig:
     """Frames wider than this are downscaled to it before encoding; None keeps full size."""
     jpeg_quality: int = 80
     frame_queue: int = 8
+    compact: bool = True
+    """Merge the file's chunks when the run closes (same rows, about 40 % smaller)."""
 
     def __post_init__(self) -> None:
         if self.frames not in FRAME_KEEPING:

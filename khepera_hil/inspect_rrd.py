@@ -230,6 +230,8 @@ def _read(shown: Path, path: Path, layout: rrd_file.RrdLayout) -> RecordingData:
 
 def _khepera_store(shown: Path, recordings: list[Any]) -> Any:
     """The file's khepera-hil recording, or a :class:`ForeignFileError`."""
+    if not recordings and rrd_file.scan(shown).cut:
+        raise TruncatedRecordingError(f"{shown}: truncated before its recording's first record")
     if not recordings:
         raise ForeignFileError(f"{shown}: a rerun file without a recording in it")
     entry = recordings[0]

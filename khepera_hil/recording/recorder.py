@@ -29,8 +29,9 @@ from khepera_hil import __version__
 from khepera_hil.config import RecorderConfig
 from khepera_hil.recording.blueprint import default_blueprint
 from khepera_hil.recording.columns import ColumnBuffer, Stamp, time_indexes
+from khepera_hil.recording.compact import compact_rrd
 from khepera_hil.recording.frames import FrameEncoder
-from khepera_hil.recording.shapes import closed, jsonable, sensor_bars, winner_row
+from khepera_hil.recording.shapes import closed, jsonable, sensor_bars, serial_text, winner_row
 from khepera_hil.recording.sinks import Streams, open_streams
 from khepera_hil.robot import (
     SENSOR_ANGLES_RAD,
@@ -83,7 +84,10 @@ class Recorder(RunLog):
         self._tracked: bool | None = None
         self._closed = False
         self._trial_frames = 0
-        self._held: tuple[Stamp, np.ndarray] | None = None  # the last frame, not kept (yet)
+        self._trial_start = 0
+        self._target: tuple[float, float] | None = None
+        # the last frame and its markers, not kept (yet)
+        self._held: tuple[Stamp, np.ndarray, Sequence[tuple[int, Any]] | None, float] | None = None
         self._encoder = FrameEncoder(self._send_frame, self.config, path)
 
     # -- construction ---------------------------------------------------------------------
@@ -174,6 +178,8 @@ class Recorder(RunLog):
             if self._path_dirty:
                 self._log_paths()
             self._paths.clear()
+            self._trial_start = self._step
+            self._target = None
             self._row("trial", (self._rr.Scalars,), scalars=float(index))
 
     def _now(self) -> None:
@@ -227,8 +233,11 @@ class Recorder(RunLog):
                 self._path_dirty.add(kind)
 
     def log_target(self, target: Point) -> None:
-        """The target the robot is driving to."""
+        """The target the robot is driving to (a row when it changes: the viewer holds it)."""
         with self._lock:
+            if self._target == (target.x_mm, target.y_mm):
+                return
+            self._target = (target.x_mm, target.y_mm)
             self._row(
                 "world/target",
                 (self._rr.Points2D,),
@@ -254,6 +263,7 @@ class Recorder(RunLog):
         """The 8 proximity and 8 ambient values, as series and as bars around the robot.
 
         An empty sequence means that kind was not read this step (nothing is logged for it).
+        The series get every step; the bars, a picture, only :meth:`_extras_due` steps.
         """
         with self._lock:
             pose = self._reference_pose()
@@ -265,11 +275,17 @@ class Recorder(RunLog):
                     continue
                 floats = [float(v) for v in values]
                 self._row(f"sensors/{name}", (self._rr.Scalars,), many=len(floats), scalars=floats)
-                if pose is not None:
+                if pose is not None and self._extras_due():
                     bars = [v / SENSOR_MAX for v in floats]  # proximity: longer = closer
                     if name == "ambient":
                         bars = [1.0 - f for f in bars]  # ambient reads lower in more light
                     self._bars(name, pose, bars, color)
+
+    def _extras_due(self) -> bool:
+        """Whether this step gets pictures (sensor bars, EKM weight rows): every step with
+        ``frames`` "all", else every ``frame_every``-th of a trial (as kept frames)."""
+        c = self.config
+        return c.frames == "all" or (self._step - self._trial_start) % c.frame_every == 0
 
     def _reference_pose(self) -> Pose | None:
         for kind in POSE_KINDS:
@@ -300,7 +316,7 @@ class Recorder(RunLog):
 
         ``markers``: (id, corners (4, 2) px) pairs. The image is downscaled and encoded on a
         worker thread: do not modify it afterwards. With ``config.frames`` "thin" only some
-        images are kept (the status and markers of every frame are).
+        images are kept, each with its markers' outlines (the status of every frame is).
         """
         self._encoder.raise_error()
         image = np.asarray(frame.image) if frame.image is not None else None
@@ -325,14 +341,14 @@ class Recorder(RunLog):
             elif self._tracked is False and ok:
                 self.log_event("tracking regained")
             self._tracked = ok
-            if markers is not None:
-                self._log_markers(markers, scale)
             keep = self._keeps(ok)
             self._trial_frames += 1
-            if image is not None and not keep:
-                self._held = (stamp, image)
+            if not keep:
+                self._held = (stamp, image, markers, scale) if image is not None else None
                 return
             self._held = None
+            if markers is not None:
+                self._log_markers(stamp, markers, scale)
         if image is not None:
             self._encoder.put(stamp, image)
 
@@ -344,20 +360,24 @@ class Recorder(RunLog):
     def _end_frames(self) -> None:
         """A trial ends: keep its last frame if it was thinned out; the next trial starts."""
         if self._held is not None:
-            self._encoder.put(*self._held)
+            stamp, image, markers, scale = self._held
+            if markers is not None:
+                self._log_markers(stamp, markers, scale)
+            self._encoder.put(stamp, image)
             self._held = None
         self._trial_frames = 0
 
-    def _log_markers(self, markers: Sequence[tuple[int, Any]], scale: float) -> None:
+    def _log_markers(self, stamp: Stamp, markers: Sequence[tuple[int, Any]], scale: float) -> None:
         strips, labels = [], []
         for marker_id, corners in markers:
             pts = np.asarray(corners, dtype=np.float64).reshape(-1, 2) * scale
             strips.append(closed(pts))
             labels.append(str(marker_id))
-        self._row(
+        self._columns.row(
             "camera/markers",
             (self._rr.LineStrips2D,),
-            many=len(strips),
+            stamp,
+            len(strips),
             strips=strips,
             labels=labels,
             colors=[(0, 255, 0)] * len(strips),
@@ -369,16 +389,18 @@ class Recorder(RunLog):
         """Which neuron won a decision, its fan-in and fan-out weights and the query.
 
         ``fan_in``/``fan_out`` are the winner's weight vectors or the map's whole weight
-        matrices (one row per neuron), of which the winner's row is logged.
-        """
+        matrices (one row per neuron), of which the winner's row is logged (only on
+        :meth:`_extras_due` steps; the winner and query on every one)."""
         rr = self._rr
         w_in, w_out = winner_row(fan_in, winner), winner_row(fan_out, winner)
         q = np.asarray(query, dtype=np.float64).ravel()
         with self._lock:
             self._row("ekm/winner", (rr.Scalars,), scalars=float(winner))
+            self._row("ekm/query", (rr.Scalars,), many=len(q), scalars=q)
+            if not self._extras_due():
+                return
             self._row("ekm/fan_in", (rr.Scalars,), many=len(w_in), scalars=w_in)
             self._row("ekm/fan_out", (rr.Scalars,), many=len(w_out), scalars=w_out)
-            self._row("ekm/query", (rr.Scalars,), many=len(q), scalars=q)
             for name, w in (("output", w_out), ("input", w_in)):
                 if len(w) >= 2:
                     self._row(
@@ -425,17 +447,10 @@ class Recorder(RunLog):
     # -- text -----------------------------------------------------------------------------
 
     def log_serial(self, event: Any) -> None:
-        """A driver TrafficEvent: the command and its reply; errors, retries, resyncs as WARN."""
-        command = str(event.command)
-        reply = "" if event.reply is None else str(event.reply)
+        """A driver TrafficEvent as one line of text (:func:`serial_text`); errors, retries,
+        resyncs as WARN. Command, error and attempt are columns too (for counting)."""
         error = "" if event.error is None else str(event.error)
-        attempt = int(event.attempt)
-        text = f"{command} -> {reply}" if not error else f"{command} !! {error}"
-        if attempt == 0:
-            text += " (resync probe)"
-        elif attempt > 1:
-            text += f" (attempt {attempt})"
-        level = "WARN" if error or attempt != 1 else "INFO"
+        text, level = serial_text(event.command, event.reply, error, int(event.attempt))
         rr = self._rr
         with self._lock:
             self._row(
@@ -443,10 +458,9 @@ class Recorder(RunLog):
                 (rr.TextLog, rr.AnyValues),
                 text=text,
                 level=level,
-                command=command,
-                reply=reply,
+                command=str(event.command),
                 error=error,
-                attempt=attempt,
+                attempt=int(event.attempt),
                 t_s=float(event.t_s),
             )
 
@@ -532,3 +546,5 @@ class Recorder(RunLog):
             self._encoder.close()
             with contextlib.suppress(Exception):
                 self._stream.disconnect()
+        if self.path is not None and self.config.compact:
+            compact_rrd(self.path)

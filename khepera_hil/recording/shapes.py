@@ -55,3 +55,16 @@ def jsonable(value: Any) -> Any:
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
         return dataclasses.asdict(value)
     return str(value)
+
+
+def serial_text(command: str, reply: str | None, error: str, attempt: int) -> tuple[str, str]:
+    """One transaction as a log line and its level: ``command -> reply``, `` !! error`` after
+    it (with whatever garbled reply came first), retries and resync probes marked."""
+    text = f"{command} -> {reply}" if reply or not error else str(command)
+    if error:
+        text += f" !! {error}"
+    if attempt == 0:
+        text += " (resync probe)"
+    elif attempt > 1:
+        text += f" (attempt {attempt})"
+    return text, "WARN" if error or attempt != 1 else "INFO"

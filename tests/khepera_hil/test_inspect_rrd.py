@@ -108,7 +108,8 @@ def test_csv_export_has_one_file_per_series_with_the_logged_values(recorded, tmp
     with open(out / "ekm.map.input.winner.csv") as f:
         winners = list(csv.DictReader(f))  # the winner's fan-in: here the commanded speeds
     assert [(float(r["positions_0"]), float(r["positions_1"])) for r in winners] == [
-        (c.left, c.right) for c in run.commanded
+        (c.left, c.right)
+        for c in run.commanded[::10]  # a picture: every 10th step (thin)
     ]
 
 
@@ -137,13 +138,22 @@ def test_truncated_file_is_a_clear_error_or_read_partially(recorded, tmp_path, k
 def test_cli_reports_a_truncated_file_in_one_line(recorded, tmp_path, capsys):
     path, _ = recorded
     cut = tmp_path / "half.rrd"
-    cut.write_bytes(path.read_bytes()[:5000])
+    data = path.read_bytes()
+    cut.write_bytes(data[: len(data) // 2])
     with pytest.raises(TruncatedRecordingError) as e:
         main(["inspect", str(cut)])
     assert "half.rrd" in str(e.value) and "--partial" in str(e.value)
     assert "\n" not in str(e.value)
     assert main(["inspect", str(cut), "--partial", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["truncated"] is True
+
+
+def test_a_file_cut_before_its_recording_begins_is_truncated_not_foreign(recorded, tmp_path):
+    path, _ = recorded
+    cut = tmp_path / "head.rrd"
+    cut.write_bytes(path.read_bytes()[:5000])  # a compacted file starts with its blueprint
+    with pytest.raises(TruncatedRecordingError, match=r"head\.rrd: truncated"):
+        read_recording(cut, partial=True)
 
 
 def test_the_installed_command_refuses_a_cut_file_in_one_line_and_reads_it_with_partial(

@@ -27,7 +27,7 @@ from khepera_hil.recording import (
     default_rrd_path,
     open_recorder,
 )
-from khepera_hil.robot import Frame, Observation, Pose, TrackingStatus, WheelSpeeds
+from khepera_hil.robot import Frame, Observation, Point, Pose, TrackingStatus, WheelSpeeds
 from tests.support.recording_runs import LOST_FRAMES, TARGET, record
 
 HERE = Path(__file__).parent
@@ -192,7 +192,8 @@ def test_frames_are_jpeg_of_the_logged_size_with_marker_outlines(recorded):
     blob = chunks[0].to_record_batch().column("EncodedImage:blob").to_pylist()[0][0]
     image = cv2.imdecode(np.frombuffer(bytes(blob), np.uint8), cv2.IMREAD_COLOR)
     assert image.shape == (240, 320, 3)
-    markers = data.series["camera/markers"]
+    markers = data.series["camera/markers"]  # outlines go with the images they are drawn on
+    assert list(markers.steps) == list(data.series["camera/image"].steps)
     counts = [len(v or []) for v in markers.values["LineStrips2D:strips"]]
     assert counts == [0 if s in LOST_FRAMES else 1 for s in markers.steps]
     _, tracked = data.scalars("camera/tracked")
@@ -201,6 +202,85 @@ def test_frames_are_jpeg_of_the_logged_size_with_marker_outlines(recorded):
     )
     events = data.series["events"].column("TextLog:text")
     assert sum(t.startswith("tracking lost") for t in events) == 3
+
+
+def _thin_run(path: Path, frames: str) -> None:
+    """Two trials of 12 steps: sensors, decisions, a target and a frame every step."""
+    config = RecorderConfig(frames=frames, frame_every=5)
+    with Recorder.open("thin", path=path, config=config) as rec:
+        for step in range(24):
+            rec.set_step(step, 0.1 * step)
+            if step % 12 == 0:
+                rec.new_trial(step // 12)
+            rec.log_pose("truth", Pose(10.0 + step, 20.0, 0.0))
+            rec.log_target(Point(500.0 + 100 * (step // 12), 300.0))
+            rec.log_sensors([step] * 8, [1000 - step] * 8)
+            rec.log_ekm_decision(step % 7, [step, -step], [0.1 * step, 2.0], [0.5, step])
+            obs = Observation(0.1 * step, Pose(10.0 + step, 20.0, 0.0), None, TrackingStatus.OK)
+            image = np.zeros((24, 32, 3), np.uint8)
+            rec.log_frame(Frame(image, 0.1 * step, step), obs, [(0, np.eye(4, 2) + step)])
+
+
+def test_thin_recording_keeps_every_scalar_and_draws_pictures_on_every_kth_step(tmp_path):
+    _thin_run(tmp_path / "thin.rrd", "thin")
+    data = read_recording(tmp_path / "thin.rrd")
+    steps, prox = data.scalars("sensors/proximity")
+    assert list(steps) == list(range(24))
+    np.testing.assert_array_equal(prox, [[s] * 8 for s in range(24)])
+    assert list(data.scalars("sensors/ambient")[1][:, 0]) == [1000 - s for s in range(24)]
+    assert list(data.scalars("ekm/winner")[1][:, 0]) == [s % 7 for s in range(24)]
+    np.testing.assert_array_equal(data.scalars("ekm/query")[1], [[0.5, s] for s in range(24)])
+    pictured = [0, 5, 10, 12, 17, 22]  # every 5th step of each trial, its first included
+    for entity in ["world/robot/proximity", "world/robot/ambient", "ekm/map/input/winner"]:
+        assert list(data.series[entity].steps) == pictured, entity
+    fan_steps, fan_in = data.scalars("ekm/fan_in")
+    assert list(fan_steps) == pictured
+    np.testing.assert_array_equal(fan_in, [[s, -s] for s in pictured])
+    images = list(data.series["camera/image"].steps)
+    assert images == [0, 5, 10, 11, 12, 17, 22, 23]  # + each trial's last frame
+    markers = data.series["camera/markers"]
+    assert list(markers.steps) == images
+    assert markers.column("LineStrips2D:strips")[3][0] == pytest.approx([12.0, 11.0])  # step 11
+    target = data.series["world/target"]  # a row when it changes
+    assert list(target.steps) == [0, 12]
+    assert target.column("Points2D:positions") == [pytest.approx([500, 300]), [600, 300]]
+    assert len(data.series["camera/tracked"]) == 24
+
+
+def test_frames_all_draws_every_picture_on_every_step(tmp_path):
+    _thin_run(tmp_path / "all.rrd", "all")
+    data = read_recording(tmp_path / "all.rrd")
+    for entity in [
+        "world/robot/proximity",
+        "ekm/fan_in",
+        "ekm/fan_out",
+        "ekm/map/output/winner",
+        "camera/image",
+        "camera/markers",
+    ]:
+        assert list(data.series[entity].steps) == list(range(24)), entity
+
+
+def test_a_closed_recording_is_compacted_with_the_same_rows(tmp_path):
+    path, raw = tmp_path / "compact.rrd", tmp_path / "raw.rrd"
+    record(path, flush_every_steps=3)
+    record(raw, flush_every_steps=3, compact=False)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        n_chunks = [sum(1 for _ in RrdReader(p).stream()) for p in (path, raw)]
+    assert n_chunks[0] * 3 < n_chunks[1]
+    assert path.stat().st_size < raw.stat().st_size
+    assert not list(tmp_path.glob("*.compacting"))
+    a, b = read_recording(path), read_recording(raw)
+    assert a.complete and sorted(a.series) == sorted(b.series)
+    for entity, s in b.series.items():
+        assert list(a.series[entity].steps) == list(s.steps), entity
+        for component, values in s.values.items():
+            if component != "EncodedImage:blob":
+                assert a.series[entity].values[component] == values, (entity, component)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        assert RrdReader(path).blueprints(), "the blueprint survives"
 
 
 def test_run_property_summary_and_blueprint(recorded):
@@ -362,7 +442,7 @@ def test_ekm_map_lattice_and_decisions_with_the_whole_weight_matrices(tmp_path):
     )
     assert np.ptp(ekm.fan_out) > 1  # a trained map, not its zero start
     path = tmp_path / "ekm.rrd"
-    with Recorder.open("ekm", path=path) as rec:
+    with Recorder.open("ekm", path=path, config=RecorderConfig(frames="all")) as rec:
         rec.set_step(0, 0.0)
         rec.log_ekm_map(ekm)
         rec.log_ekm_decision(5, ekm.fan_in, ekm.fan_out, [0.1, 20.0])  # whole matrices
