@@ -13,9 +13,11 @@ Over a line that keeps bytes in order (every serial line does), this is what pro
   sent; their replies, in order, must be the last lines received. Everything before them is
   thrown away. If that fails twice, :class:`~drivers.errors.OutOfStep` is raised.
 
-What cannot be told apart is two stray lines in flight at once that together look like the
-command's reply and its check's (two copies of earlier replies, side by side, the second of the
-check's letter); no protocol without sequence numbers can tell those from the real pair.
+What cannot be told apart is a stray line standing where the command's reply belongs: two
+copies of earlier replies side by side (the second of the check's letter), or one copy of an
+earlier reply of the command's letter while the command's own reply is lost, followed by the
+check's real reply. No protocol without sequence numbers can tell those from the real pair.
+None of this proof depends on how long anything took: the drain's quiet time only saves probes.
 """
 
 from __future__ import annotations

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import random
 import time
+from contextlib import closing
 
 import pytest
 
@@ -57,7 +58,8 @@ def _hostile_run(calls: int, seed: int) -> tuple[int, int, Khepera]:
     rng = random.Random(seed)
     answered = stale = 0
     quick = {**FAST, "timeout_margin_s": 0.015, "quiet_s": 0.01}  # a fault costs ~2 timeouts
-    with HostileDevice(hostility) as robot, Khepera(robot.path, **quick, retries=5) as k:
+    with HostileDevice(hostility) as robot, closing(Khepera(robot.path, **quick, retries=5)) as k:
+        _connect(k)
         for _ in range(calls):
             ok, wrong = _tagged(k, robot, rng)
             answered += ok
@@ -65,6 +67,17 @@ def _hostile_run(calls: int, seed: int) -> tuple[int, int, Khepera]:
             if rng.random() < 0.1:
                 time.sleep(rng.uniform(0, 0.01))  # random gaps between calls
     return answered, stale, k
+
+
+def _connect(k: Khepera, tries: int = 5) -> None:
+    """Connect despite the short timeouts: on a loaded host the device's thread can miss them."""
+    for _ in range(tries - 1):
+        try:
+            k.connect()
+            return
+        except ReplyTimeout:
+            continue
+    k.connect()
 
 
 def test_a_hostile_robot_never_gets_a_stale_value_through():

@@ -107,10 +107,10 @@ def test_output_pacing_at_9600_baud(device):
                     times.append(time.monotonic() - t0)
                 wire = (2 + len(reply)) * char_time_s(9600)
                 assert wire <= min(times)  # never faster than the wire, however loaded
-                if sorted(times)[2] < 1.3 * wire:
+                if min(times) < 1.3 * wire:  # a delay of its own would slow every round trip
                     break
             else:
-                pytest.fail(f"median round trip above 1.3 x {wire:.4f} s in {TRIES} tries: {times}")
+                pytest.fail(f"every round trip above 1.3 x {wire:.4f} s in {TRIES} tries: {times}")
     finally:
         transport.close()
 

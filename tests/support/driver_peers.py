@@ -8,8 +8,11 @@ Khepera III answers, a vanishing port). ``canned_robot`` is a small well-behaved
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import os
 import select
+import struct
+import termios
 import threading
 import time
 import tty
@@ -125,6 +128,7 @@ class PtyPeer:
         self._assembler = protocol.LineAssembler()
         self._stop = threading.Event()
         self._write_lock = threading.Lock()
+        self._busy = threading.Lock()
         if banner:
             os.write(self.master, banner)
         self._thread = threading.Thread(target=self._serve, daemon=True)
@@ -132,7 +136,19 @@ class PtyPeer:
 
     @property
     def commands(self) -> list[str]:
+        """Every command line received, once all the host has written so far is read."""
+        self.wait_read()
         return [line.decode("ascii", "replace") for line in self.lines]
+
+    def wait_read(self, timeout_s: float = 5.0) -> None:
+        """Wait (bounded) until the serving thread has read every byte written to the pty so far:
+        on a loaded host it can lag behind a driver that already gave up."""
+        deadline, idle, seen = time.monotonic() + timeout_s, 0, -1
+        while idle < 2 and time.monotonic() < deadline:  # twice: the kernel moves bytes late
+            with self._busy:
+                still = _unread(self.master) == 0 and len(self.received) == seen
+                idle, seen = idle + 1 if still else 0, len(self.received)
+            time.sleep(0.005)
 
     def send(self, data: bytes) -> None:
         """Send bytes unasked (a banner after a reset, noise)."""
@@ -158,16 +174,17 @@ class PtyPeer:
             ready, _, _ = select.select([self.master], [], [], 0.02)
             if not ready:
                 continue
-            try:
-                data = os.read(self.master, 4096)
-            except OSError:
+            with self._busy:
+                try:
+                    data = os.read(self.master, 4096)
+                except OSError:
+                    data = b""
+                self.received += data
+                lines = [line for line in self._assembler.feed(data) if line is not None]
+                self.lines += lines
+            if not data:
                 time.sleep(0.01)  # no client on the slave side right now
-                continue
-            self.received += data
-            for line in self._assembler.feed(data):
-                if line is None:
-                    continue
-                self.lines.append(line)
+            for line in lines:
                 self._reply(self.respond(line))
 
     def _reply(self, reply: Reply) -> None:
@@ -177,6 +194,14 @@ class PtyPeer:
                 time.sleep(delay_s)
             if data:
                 self.send(data)
+
+
+def _unread(fd: int) -> int:
+    """Bytes waiting to be read on a pty's master."""
+    try:
+        return struct.unpack("i", fcntl.ioctl(fd, termios.FIONREAD, b"\0\0\0\0"))[0]
+    except OSError:
+        return 0  # closed: nothing more will come
 
 
 class ScriptedPort(serial.SerialBase):

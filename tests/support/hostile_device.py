@@ -3,10 +3,13 @@
 Each command line the device receives gets the next sequence number ``n``; a read's reply
 carries it (``h,n,n``, ``e,n,n``, ``i,n``), so a test can tell which command a value answers.
 Replies are late (beyond the driver's timeout, holding back everything behind them, as on a
-wire), duplicated (a copy 5-30 ms later, between later replies; one copy in flight at a time),
-missing, or garbage; the bytes still come out in the order they were sent, as a serial line's
-do. Two copies in flight together could pose as a reply and its check, which no protocol
-without sequence numbers can tell from the real pair (see drivers.exchange).
+wire), duplicated (a copy 5-30 ms later, between later replies), missing, or garbage; the
+bytes still come out in the order they were sent, as a serial line's do. A copy is in flight
+from when it is queued until :data:`SETTLED_LINES` command lines have been received after it
+was written (counted in lines, not time, so a loaded host cannot misjudge it); meanwhile no
+second copy and no missing reply is made. Two copies in flight, or a copy and a missing reply
+(the copy takes the missing reply's place before the check's), pose as a reply and its check,
+which no protocol without sequence numbers can tell from the real pair (see drivers.exchange).
 """
 
 from __future__ import annotations
@@ -22,6 +25,11 @@ import tty
 from dataclasses import dataclass, field
 
 from drivers import protocol
+
+SETTLED_LINES = 4
+"""Command lines received after a copy was written before it can no longer be read as a reply:
+the driver writes two lines at a time and throws away what waits before each write, so by then
+the copy was read or thrown away before the write that follows."""
 
 
 @dataclass
@@ -56,9 +64,11 @@ class HostileDevice:
         self._rng = random.Random(self.hostility.seed)
         self._seq = itertools.count(1)
         self._order = itertools.count()
-        self._out: list[tuple[float, int, bytes]] = []
+        self._out: list[tuple[float, int, bytes, bool]] = []
         self._last_due = 0.0
-        self._copy_gone = 0.0
+        self._copies_queued = 0
+        self._copy_written_after = -SETTLED_LINES
+        """How many command lines had been received when the last copy was written."""
         self._cond = threading.Condition()
         self._stop = threading.Event()
         self._threads = [
@@ -119,7 +129,8 @@ class HostileDevice:
         h, rng, now = self.hostility, self._rng, time.monotonic()
         roll = rng.random()
         with self._cond:
-            if roll < h.silent:
+            settled = self._copy_settled()
+            if roll < h.silent and settled:
                 return
             roll -= h.silent
             if roll < h.garbage:
@@ -128,13 +139,18 @@ class HostileDevice:
             delay = rng.uniform(*h.late_s) if roll < h.late else 0.0
             self._last_due = max(self._last_due, now + delay)  # the device answers in order
             self._push(self._last_due, reply)
-            if rng.random() < h.duplicate and now >= self._copy_gone:
-                self._copy_gone = self._last_due + rng.uniform(*h.duplicate_after_s)
-                self._push(self._copy_gone, reply)
+            if rng.random() < h.duplicate and settled:
+                self._copies_queued += 1
+                self._push(self._last_due + rng.uniform(*h.duplicate_after_s), reply, copy=True)
             self._cond.notify()
 
-    def _push(self, due: float, data: bytes) -> None:
-        heapq.heappush(self._out, (due, next(self._order), data))
+    def _copy_settled(self) -> bool:
+        """No copy is in flight: none queued, the last written before enough later commands."""
+        since = len(self.lines) - self._copy_written_after
+        return self._copies_queued == 0 and since > SETTLED_LINES
+
+    def _push(self, due: float, data: bytes, *, copy: bool = False) -> None:
+        heapq.heappush(self._out, (due, next(self._order), data, copy))
 
     def _send(self) -> None:
         while not self._stop.is_set():
@@ -146,8 +162,11 @@ class HostileDevice:
                 if wait > 0:
                     self._cond.wait(wait)
                     continue
-                data = heapq.heappop(self._out)[2]
-            try:
-                os.write(self.master, data)  # whole lines: a copy lands between replies
-            except OSError:
-                return
+                _, _, data, copy = heapq.heappop(self._out)
+                try:
+                    os.write(self.master, data)  # whole lines: a copy lands between replies
+                except OSError:
+                    return
+                if copy:
+                    self._copies_queued -= 1
+                    self._copy_written_after = len(self.lines)
