@@ -97,8 +97,12 @@ def local_executor(workers: int) -> Iterator[Executor]:
         yield pool
 
 
+DASK_CONNECT_TIMEOUT_S = 10.0
+"""How long a scheduler that does not answer is retried before the sweep gives up."""
+
+
 @contextlib.contextmanager
-def dask_executor(address: Any, timeout_s: float = 10.0) -> Iterator[Executor]:
+def dask_executor(address: Any, timeout_s: float | None = None) -> Iterator[Executor]:
     """The workers of the Dask scheduler at ``address`` (or a ``LocalCluster`` object)."""
     try:
         from distributed import Client
@@ -107,7 +111,7 @@ def dask_executor(address: Any, timeout_s: float = 10.0) -> Iterator[Executor]:
             "--dask needs dask.distributed: pip install 'khepera-hil[dask]'"
         ) from None
     try:
-        client = Client(address, timeout=timeout_s)
+        client = Client(address, timeout=timeout_s or DASK_CONNECT_TIMEOUT_S)
     except (OSError, TimeoutError) as e:
         raise DaskUnavailable(f"cannot reach the Dask scheduler at {address}: {e}") from None
     with client:

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from khepera_hil import experiments as ex
+from khepera_hil import runners
 from khepera_hil.cli import main
 from khepera_hil.control import EkmSteering, GotoConfig, goto
 from khepera_hil.ekm import ExtendedKohonenMap
@@ -419,7 +420,8 @@ def test_fig4_refuses_sweeps(capsys, tmp_path):
     assert e.value.code == 2 and "fig6 and fig7" in capsys.readouterr().err
 
 
-def test_an_unreachable_dask_scheduler_is_one_line(capsys, tmp_path):
+def test_an_unreachable_dask_scheduler_is_one_line(capsys, tmp_path, monkeypatch):
+    monkeypatch.setattr(runners, "DASK_CONNECT_TIMEOUT_S", 1.0)  # the suite need not wait 10 s
     argv = ["experiment", "fig6", "--out", str(tmp_path), "--dask", "tcp://127.0.0.1:9"]
     with pytest.raises(SystemExit) as e:
         main([*argv, "--pairs", "1", "--examples", "10", "--conditions", "camera"])
