@@ -407,16 +407,25 @@ class ExtendedKohonenMap:
         return np.asarray(out[0] if np.ndim(x) == 1 else out)
 
     def winner_backward(
-        self, y: Any, order: Sequence[int | str] | None = None, tol: Any = None
+        self,
+        y: Any,
+        order: Sequence[int | str] | None = None,
+        tol: Any = None,
+        among: np.ndarray | None = None,
     ) -> int | np.ndarray:
-        """Index of the neuron whose fan-out best matches ``y`` (see :meth:`backward`)."""
+        """Index of the neuron whose fan-out best matches ``y`` (see :meth:`backward`).
+
+        ``among``: a boolean mask of the neurons that may compete (None: all of them)."""
         self._require_fitted()
         ys, single = self._batch(y, self.out_dim, "y")
         target = self._norm_out(ys)
+        alive = np.ones((len(target), self.size), bool)
+        if among is not None:
+            alive &= np.asarray(among, bool)[None, :]
         if order is None:
-            winners = _sq_dist(target, self._fan_out).argmin(1)
+            winners = np.where(alive, _sq_dist(target, self._fan_out), np.inf).argmin(1)
         else:
-            winners = self._ordered_competition(target, self._order(order), tol)
+            winners = self._ordered_competition(target, self._order(order), tol, alive)
         return int(winners[0]) if single else winners
 
     def backward(
@@ -435,9 +444,10 @@ class ExtendedKohonenMap:
         out = self.fan_in[winners]
         return np.asarray(out[0] if np.ndim(y) == 1 else out)
 
-    def _ordered_competition(self, target: np.ndarray, order: list[int], tol: Any) -> np.ndarray:
+    def _ordered_competition(
+        self, target: np.ndarray, order: list[int], tol: Any, alive: np.ndarray
+    ) -> np.ndarray:
         tols = self._tolerances(order, tol)
-        alive = np.ones((len(target), self.size), bool)
         for component, tolerance in zip(order, tols, strict=True):
             err = np.abs(target[:, component, None] - self._fan_out[None, :, component])
             err = np.where(alive, err, np.inf)

@@ -38,6 +38,9 @@ __all__ = [
     "load_steering_map",
 ]
 
+STILL_MM = 1.0
+STILL_RAD = 0.01
+"""A step shorter and a turn smaller than these is standing still (the map's steps are ~10 mm)."""
 THETA_FIRST = (0, 1)
 """The paper's ordered competition: match the heading change (output 0) first, then the distance."""
 
@@ -124,8 +127,19 @@ class EkmSteering:
         self.learn_sigma = learn_sigma
 
     def choose(self, theta_rad: float, delta_mm: float) -> Decision:
+        """The neuron whose step best matches the query, among those that move at all.
+
+        A neuron that stands still (the map's stop corner) predicts its own step right, so
+        no forward check ever flags it; once online learning bends the other neurons' headings
+        (a halved wheel), it can win the heading-first competition for a straight-ahead query
+        and the robot would stand there until its steps run out. A go-to query never asks to
+        stand still (arriving ends the run), so such neurons do not compete."""
         query = (float(theta_rad), float(delta_mm))
-        winner = int(self.ekm.winner_backward(np.array(query), order=self.order, tol=self.tol))
+        moves = (self.ekm.fan_out[:, 1] >= STILL_MM) | (np.abs(self.ekm.fan_out[:, 0]) >= STILL_RAD)
+        among = moves if moves.any() else None
+        winner = int(
+            self.ekm.winner_backward(np.array(query), order=self.order, tol=self.tol, among=among)
+        )
         left, right = (float(v) for v in self.ekm.fan_in[winner])
         theta, delta = (float(v) for v in self.ekm.fan_out[winner])
         return Decision(left, right, query, winner, (theta, delta))

@@ -134,6 +134,26 @@ def test_adaptive_runs_stop_only_on_a_pose_the_camera_has_seen(wheel_factor):
         assert final_error(robot) < GotoConfig().arrival_mm + 1.0  # + the camera's noise
 
 
+def test_a_map_whose_only_straight_ahead_neuron_stands_still_still_drives(ekm):
+    # Online learning on a halved wheel bends the moving neurons' headings; the map's stop
+    # corner (speeds ~0, step ~0) then wins the heading-first competition for a target dead
+    # ahead. Its prediction is right, so no check flags it: the robot used to stand there for
+    # all its steps (fig6 seed 8). A go-to never asks to stand still: such neurons do not compete.
+    fan_out = ekm.fan_out.copy()
+    still = int(np.argmin(fan_out[:, 1]))
+    assert fan_out[still, 1] < 1.0 and abs(fan_out[still, 0]) < 0.01
+    moving = np.arange(ekm.size) != still
+    fan_out[moving, 0] = np.where(
+        fan_out[moving, 0] < 0, fan_out[moving, 0] - 0.2, fan_out[moving, 0] + 0.2
+    )
+    bent = ExtendedKohonenMap.from_weights(ekm.rows, ekm.cols, ekm.fan_in, fan_out, **ekm.scales)
+    start = Pose(300.0, 300.0, 0.0)
+    robot = KinematicRobot(pose=start, seed=3)
+    result = goto(robot, EkmSteering(bent), Point(650.0, 300.0), GotoConfig(max_steps=60))
+    assert robot.true_pose().point.distance_to(start.point) > 200.0
+    assert all(r.winner != still for r in result.records)
+
+
 def test_target_from_the_marker_when_none_is_given(ekm):
     robot = KinematicRobot(pose=START, target=TARGET, seed=2)
     result = goto(robot, EkmSteering(ekm), None, GotoConfig())

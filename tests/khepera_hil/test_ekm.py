@@ -457,3 +457,13 @@ def test_the_map_size_is_bounded_when_it_is_made():
     assert ExtendedKohonenMap(32, 32, 2, 2).size == MAX_NEURONS
     with pytest.raises(ValueError, match="too big"):
         ExtendedKohonenMap(300, 300, 2, 2)
+
+
+def test_only_the_neurons_among_the_mask_compete():
+    ekm = tiny_map()
+    assert ekm.winner_backward((0.0, 38.0), order=(0, 1), tol=0.0) == 0
+    among = np.array([False, True, True, True])
+    assert ekm.winner_backward((0.0, 38.0), order=(0, 1), tol=0.0, among=among) == 3
+    assert ekm.winner_backward((0.0, 10.0), among=among) == 1  # plain competition too
+    batch = ekm.winner_backward([(0.0, 38.0), (0.0, 10.0)], order=(0, 1), tol=0.0, among=among)
+    assert batch.tolist() == [3, 3]  # heading first: 3 is 0.02 off, 1 is 0.05 off
