@@ -195,7 +195,8 @@ class SyntheticCamera(FrameSource):
             sprites += [self._lamp(lamp) for lamp in lamps]
             if robot is not None:
                 exposure = cfg.exposure_s if exposure_s is None else exposure_s
-                sprites.append(self._robot_sprite(self._exposure_poses(robot, velocity, exposure)))
+                poses = self._exposure_poses(robot, velocity, exposure)
+                sprites.append(self._robot_sprite(robot, poses))
             drawn = [s for s in sprites if s is not None]
             background, key = self._static_layer()
             if cfg.cached:
@@ -318,23 +319,41 @@ class SyntheticCamera(FrameSource):
         layer = self._warp_card(marker_id, centre, math.pi / 2, 0.0, roi)
         return downsample(Patch(roi, layer), self.config.supersample)
 
-    def _robot_sprite(self, poses: Sequence[Pose]) -> Sprite | None:
+    def _robot_sprite(self, robot: Pose, poses: Sequence[Pose]) -> Sprite | None:
         """The robot (body cylinder, marker card on top) averaged over the poses it passes
-        through during the exposure: that average is its motion blur."""
-        outlines = [self._robot_outline(p) for p in poses]
-        roi = self._model.canvas_roi(np.vstack([np.vstack(o) for o in outlines]))
+        through during the exposure: that average is its motion blur.
+
+        The robot is drawn supersampled once, at ``robot``; each exposure pose is that drawing
+        moved rigidly on the card's plane (the body's foot moves 2 % less: parallax, ignored)
+        and read box-filtered at the pose's pixel centres, which is what supersampling the
+        whole robot again at each pose gives, for a small part of the cost."""
+        base, top, card = self._robot_outline(robot)
+        moves = [_rigid(p) @ np.linalg.inv(_rigid(robot)) for p in poses]
+        z_top = self.layout.robot_height_mm
+        foot, plane = self._on_canvas(moves, 0.0), self._on_canvas(moves, z_top)
+        reach = np.vstack([_through(foot, base), _through(plane, np.vstack([top, card]))])
+        roi = self._model.canvas_roi(reach)
         if roi is None:
             return None
+        own = _box(np.vstack([base, top, card]))
 
         def draw(canvas: np.ndarray) -> None:
             s = self.config.supersample
-            acc = np.zeros(((roi[3] - roi[1]) * s, (roi[2] - roi[0]) * s, 4), np.float32)
-            for pose, (base, top, _) in zip(poses, outlines, strict=True):
-                acc += self._robot_layer(pose, base, top, roi)
-            acc /= len(poses)
-            self._composite(canvas, downsample(Patch(roi, acc), s))
+            layer = self._robot_layer(robot, base, top, own)
+            if len(poses) == 1 and poses[0] == robot:  # a still robot: no blur to compute
+                patch = downsample(Patch(own, layer), s)
+                assert patch is not None
+                self._composite(canvas, _crop(patch, roi))
+                return
+            self._composite(canvas, Patch(roi, _blurred(layer, own, roi, plane, s)))
 
         return Sprite(("robot", tuple(poses)), roi, draw)
+
+    def _on_canvas(self, moves: Sequence[np.ndarray], z_mm: float) -> np.ndarray:
+        """Floor rigid motions (n, 3, 3) as the canvas homographies they give the plane at
+        height z_mm."""
+        to_canvas = self._model.plane_to_canvas(z_mm)
+        return to_canvas @ np.asarray(moves) @ np.linalg.inv(to_canvas)
 
     def _robot_outline(self, pose: Pose) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Canvas pixels of the body's floor circle, its top circle and the top card's corners."""
@@ -466,3 +485,54 @@ def _check_arena(world: World, layout: MarkerLayout) -> None:
 
 def _layout_ids(layout: MarkerLayout) -> list[int]:
     return [layout.robot_id, layout.target_id, *layout.corner_ids]
+
+
+def _rigid(pose: Pose) -> np.ndarray:
+    """The floor homography that puts the robot frame at ``pose``."""
+    c, s = math.cos(pose.theta_rad), math.sin(pose.theta_rad)
+    return np.array([[c, -s, pose.x_mm], [s, c, pose.y_mm], [0.0, 0.0, 1.0]])
+
+
+def _through(hs: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """Points (m, 2) through each of the homographies (n, 3, 3): (n * m, 2)."""
+    p = np.einsum("nij,mj->nmi", hs, np.column_stack([pts, np.ones(len(pts))]))
+    return (p[..., :2] / p[..., 2:]).reshape(-1, 2)
+
+
+def _box(pts: np.ndarray) -> Roi:
+    """The canvas box around the points as :meth:`CameraModel.canvas_roi` draws it, unclipped
+    (a robot partly off the canvas is drawn whole, to be moved back in by the blur)."""
+    x0, y0 = math.floor(pts[:, 0].min() - 1), math.floor(pts[:, 1].min() - 1)
+    return x0, y0, math.ceil(pts[:, 0].max() + 2), math.ceil(pts[:, 1].max() + 2)
+
+
+def _crop(patch: Patch, roi: Roi) -> Patch:
+    """The part of a patch inside roi (which lies within the patch)."""
+    x0, y0 = patch.roi[:2]
+    return Patch(roi, patch.bgra[roi[1] - y0 : roi[3] - y0, roi[0] - x0 : roi[2] - x0])
+
+
+def _blurred(layer: np.ndarray, own: Roi, roi: Roi, moves: np.ndarray, s: int) -> np.ndarray:
+    """The supersampled ``layer`` (drawn over the box ``own``) moved by each canvas homography
+    in ``moves``, averaged over them, in canvas pixels over ``roi``.
+
+    The s x s box filter of the layer, read at a point, is the area average of the canvas
+    pixel centred there; read (bilinearly, between samples a 1/s pixel apart) at where each
+    pixel centre of ``roi`` comes from under a move, it is that pixel of the moved drawing."""
+    boxed = cv2.boxFilter(layer, -1, (s, s), borderType=cv2.BORDER_CONSTANT)
+    # canvas pixel -> supersampled coordinate -> index into the box filter (its anchor is s // 2)
+    to_boxed = translate(s // 2 - (s - 1) / 2, s // 2 - (s - 1) / 2) @ ss_transform(*own[:2], s)
+    w, h = roi[2] - roi[0], roi[3] - roi[1]
+    acc = np.zeros((h, w, layer.shape[2]), np.float32)
+    for move in moves:
+        warp = to_boxed @ np.linalg.inv(move) @ translate(roi[0], roi[1])
+        acc += cv2.warpPerspective(
+            boxed,
+            warp,
+            (w, h),
+            flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+            borderMode=cv2.BORDER_CONSTANT,
+            borderValue=0,
+        )
+    acc /= len(moves)
+    return acc

@@ -19,6 +19,7 @@ from sim.camera import (
 from sim.world import World
 from sim.world_config import Lamp, WorldConfig
 from sim.world_geometry import Box
+from tests.support.tracker_scenes import camera
 from vision.markers import MarkerLayout, aruco_dictionary, card_side_mm
 
 LAYOUT = MarkerLayout()
@@ -247,6 +248,36 @@ def test_blur_length_follows_the_velocity_and_exposure():
     grad = [np.abs(np.diff(c, axis=1)).max() for c in (still, slow, fast)]
     assert grad[0] > grad[1] > grad[2]
     assert grad[2] < 0.4 * grad[0]
+
+
+@pytest.mark.parametrize(
+    ("config", "robot", "velocity"),
+    [
+        ({}, Pose(200, 600, 2.0), (300.0, 6.0)),
+        ({}, Pose(800, 100, -1.0), (0.0, 15.0)),  # a fast spin: 0.3 rad in the exposure
+        ({}, Pose(20, 20, 1.0), (200.0, -3.0)),  # at the arena's corner, by the canvas edge
+        ({"blur_px": 6.0}, Pose(500, 375, 2.5), (0.0, 0.0)),
+        ({"tilt_deg": 15.0, "k1": -0.25, "blur_px": 3.0}, Pose(300, 500, -2.0), (0.0, 0.0)),
+    ],
+)
+def test_motion_blur_is_the_average_of_the_robot_at_every_exposure_pose(config, robot, velocity):
+    # the robot is drawn once and moved, not drawn again at every pose: the frame must be the
+    # average of sharp frames at the poses (as drawing each did) but for fractions of a level
+    blur = camera(noise_sigma=0.0, **config)
+    sharp_config = {k: v for k, v in config.items() if k != "blur_px"}
+    sharp = camera(noise_sigma=0.0, motion_blur=False, **sharp_config)
+    poses = blur._exposure_poses(robot, velocity, 0.02)
+    assert len(poses) >= 6
+    mean = np.mean([sharp.render(p, None).astype(float) for p in poses], axis=0)
+    image = blur.render(robot, None, velocity=velocity, exposure_s=0.02)
+    diff = np.abs(image - mean)
+    assert diff.max() < 16.0  # a card edge 205 levels high off by 0.08 px at worst
+    assert np.percentile(diff[diff > 0.5], 99) < 8.0 and (diff > 2.0).sum() < 400
+    got, want = detect(image), detect(np.round(mean).astype(np.uint8))
+    assert set(got) == set(want)
+    for mid in want:  # a corner smeared into an arc by the spin is found 0.12 px apart
+        assert np.abs(got[mid] - want[mid]).max() < 0.2, mid
+        assert np.linalg.norm(got[mid].mean(axis=0) - want[mid].mean(axis=0)) < 0.05, mid
 
 
 def box_kernel(length_px: float) -> np.ndarray:
