@@ -8,7 +8,8 @@ same pairs the very speeds the controller sent, with the same calls but no contr
 robot moves the same way and the frames cost the same to render and track. The two alternate
 for a few rounds and the fastest round of each is compared, so a burst of load on a shared
 machine does not decide the ratio. Exits non-zero if a closed-loop step costs more than 1.15x
-an open-loop one.
+an open-loop one. Steps per second are given in wall time and in CPU time (``process_time``,
+which other work on a shared machine does not inflate); the stages in CPU time.
 """
 
 from __future__ import annotations
@@ -34,14 +35,14 @@ ROUNDS = 5
 
 
 def timed(totals: dict[str, float], stage: str, fn: Callable) -> Callable:
-    """Wrap ``fn`` so its wall time adds to ``totals[stage]``."""
+    """Wrap ``fn`` so its CPU time adds to ``totals[stage]``."""
 
     def wrapper(*args, **kwargs):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         try:
             return fn(*args, **kwargs)
         finally:
-            totals[stage] += time.perf_counter() - t0
+            totals[stage] += time.process_time() - t0
 
     return wrapper
 
@@ -56,8 +57,8 @@ def analytic_map() -> ExtendedKohonenMap:
     return ExtendedKohonenMap(6, 6, 2, 2, seed=0).fit(X, Y)
 
 
-def closed_loop(size: tuple[int, int], ekm: ExtendedKohonenMap) -> tuple[float, dict, list]:
-    """Seconds per step of the camera-mode loop and the time spent per stage."""
+def closed_loop(size: tuple[int, int], ekm: ExtendedKohonenMap) -> tuple[float, float, dict, list]:
+    """Wall and CPU seconds per step of the camera-mode loop, the CPU time per stage."""
     totals: dict[str, float] = defaultdict(float)
     world = fig6_world(0)
     rig = emulated_rig(world, camera_config=CameraConfig(width_px=size[0], height_px=size[1]))
@@ -69,17 +70,18 @@ def closed_loop(size: tuple[int, int], ekm: ExtendedKohonenMap) -> tuple[float, 
     steering.choose = timed(totals, "ekm", steering.choose)
     steering.predict = timed(totals, "ekm", steering.predict)
     sent: list[list[WheelSpeeds]] = []
-    loop_s = 0.0
+    loop_s = cpu_s = 0.0
     with rig:
         for start, target in make_pairs(PAIRS, 0, (world.arena_w_mm, world.arena_h_mm)):
             rig.world.target = target
             teleport(rig, start)
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             result = goto(rig, steering, None, GotoConfig())
             loop_s += time.perf_counter() - t0
+            cpu_s += time.process_time() - c0
             sent.append([r.sent for r in result.records])
     n = sum(len(speeds) for speeds in sent)
-    return loop_s / n, {k: v / n for k, v in totals.items()}, sent
+    return loop_s / n, cpu_s / n, {k: v / n for k, v in totals.items()}, sent
 
 
 def open_loop(size: tuple[int, int], sent: list[list[WheelSpeeds]]) -> float:
@@ -114,7 +116,7 @@ def best_of_rounds(size: tuple[int, int], ekm: ExtendedKohonenMap):
     closed, base = [], []
     for _ in range(ROUNDS):
         closed.append(closed_loop(size, ekm))
-        base.append(open_loop(size, closed[-1][2]))
+        base.append(open_loop(size, closed[-1][3]))
     return min(closed, key=lambda c: c[0]), min(base)
 
 
@@ -122,18 +124,19 @@ def main() -> int:
     ekm = analytic_map()
     ok = True
     for size in ((1280, 720), (640, 360)):
-        (step_s, stages, sent), base_s = best_of_rounds(size, ekm)
-        rest = step_s - sum(stages.values())
+        (step_s, cpu_s, stages, sent), base_s = best_of_rounds(size, ekm)
+        rest = cpu_s - sum(stages.values())
         ratio = step_s / base_s
         print(
-            f"camera {size[0]}x{size[1]}: {1 / step_s:.1f} closed-loop steps/s "
-            f"({sum(map(len, sent))} steps over {PAIRS} pairs); open loop {1 / base_s:.1f} steps/s "
-            f"(best of {ROUNDS} alternating rounds)"
+            f"camera {size[0]}x{size[1]}: {1 / step_s:.1f} closed-loop steps/s wall, "
+            f"{1 / cpu_s:.1f} per CPU second ({sum(map(len, sent))} steps over {PAIRS} pairs); "
+            f"open loop {1 / base_s:.1f} steps/s wall (best of {ROUNDS} alternating rounds)"
         )
         for stage in ("render", "track", "ekm", "serial"):
-            share = stages.get(stage, 0.0) / step_s
-            print(f"  {stage:7s} {stages.get(stage, 0.0) * 1e3:7.2f} ms/step  {share:6.1%}")
-        print(f"  {'loop':7s} {rest * 1e3:7.2f} ms/step  {rest / step_s:6.1%}   (the controller)")
+            share = stages.get(stage, 0.0) / cpu_s
+            print(f"  {stage:7s} {stages.get(stage, 0.0) * 1e3:7.2f} CPU ms/step  {share:6.1%}")
+        share = rest / cpu_s
+        print(f"  {'loop':7s} {rest * 1e3:7.2f} CPU ms/step  {share:6.1%}   (the controller)")
         print(f"  closed-loop step / open-loop step = {ratio:.2f} (target <= {MAX_OVERHEAD})")
         ok &= ratio <= MAX_OVERHEAD
     return 0 if ok else 1
