@@ -40,6 +40,8 @@ COARSE_MIN_SIDE_PX = 960
 """Frames at least this wide (or high) are searched whole at half resolution first."""
 OUTSIDE_MARGIN_MM = 100.0
 """A robot pose farther than this outside the arena is refused (the body never leaves it)."""
+FLOOR_THRESHOLD_WINDOW_PX = 13
+"""The adaptive threshold's window around a floor marker (OpenCV tries 3, 13 and 23)."""
 _SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_MAX_ITER + cv2.TERM_CRITERIA_EPS, 30, 0.01)
 
 
@@ -135,8 +137,11 @@ class Tracker:
         self._filter = PoseFilter(smoothing)
         dictionary = aruco_dictionary(self.layout)
         self._detector = cv2.aruco.ArucoDetector(dictionary, _detector_params())
+        self._coarse_detector = cv2.aruco.ArucoDetector(dictionary, _coarse_params())
         self._roi_params = _detector_params()
         self._roi_detector = cv2.aruco.ArucoDetector(dictionary, self._roi_params)
+        self._floor_params = _floor_params()
+        self._floor_detector = cv2.aruco.ArucoDetector(dictionary, self._floor_params)
         self._min_perimeter_rate = self._roi_params.minMarkerPerimeterRate
         self.detections = Detections()
         self._since_full = 0
@@ -209,7 +214,7 @@ class Tracker:
         self._frames += 1
         if self._tracking():
             searches = self._rois(image.shape)
-            found = self._detect_in(image, [roi for _, roi in searches])
+            found = self._detect_in(image, searches)
             if self._regions_do(found, searches):
                 self._since_full += 1
                 return found
@@ -277,12 +282,13 @@ class Tracker:
         whole-frame search found (or the robot), or a marker is not there in full resolution."""
         if max(image.shape[:2]) >= COARSE_MIN_SIDE_PX:
             grey = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
-            corners, ids, _ = self._detector.detectMarkers(cv2.pyrDown(grey))
+            corners, ids, _ = self._coarse_detector.detectMarkers(cv2.pyrDown(grey))
             coarse = _detections(corners, ids, (0, 0), True)
             if self._seen_whole | {self.layout.robot_id} <= set(coarse.ids):
                 h, w = grey.shape
                 rois = [
-                    _box(2 * c.mean(axis=0) + 0.5, 2.4 * _extent(c), w, h) for c in coarse.corners
+                    (i, _box(2 * c.mean(axis=0) + 0.5, 2.4 * _extent(c), w, h))
+                    for i, c in zip(coarse.ids, coarse.corners, strict=True)
                 ]
                 fine = self._detect_in(image, rois)
                 if sorted(fine.ids) == sorted(coarse.ids):
@@ -291,24 +297,31 @@ class Tracker:
         self._seen_whole = set(found.ids)
         return found
 
-    def _detect_in(self, image: np.ndarray, rois: list[Roi] | None) -> Detections:
-        if rois is None:
+    def _detect_in(self, image: np.ndarray, searches: list[tuple[int, Roi]] | None) -> Detections:
+        """Markers in the whole image (None), or in each (marker id, region) searched for it: a
+        floor marker's region with the floor detector (its corners are refined after)."""
+        if searches is None:
             corners, ids, _ = self._detector.detectMarkers(image)
             return _detections(corners, ids, (0, 0), True)
         all_corners: list[np.ndarray] = []
         all_ids: list[int] = []
         full_side = max(image.shape[:2])
-        for x0, y0, x1, y1 in rois:
+        for marker_id, (x0, y0, x1, y1) in searches:
             # the same smallest marker as in the whole frame, else noise blobs become candidates
-            rate = self._min_perimeter_rate * full_side / max(x1 - x0, y1 - y0)
-            self._roi_params.minMarkerPerimeterRate = min(rate, 1.0)
-            self._roi_detector.setDetectorParameters(self._roi_params)
-            corners, ids, _ = self._roi_detector.detectMarkers(image[y0:y1, x0:x1])
+            rate = min(self._min_perimeter_rate * full_side / max(x1 - x0, y1 - y0), 1.0)
+            if marker_id == self.layout.robot_id:
+                params, detector = self._roi_params, self._roi_detector
+            else:
+                params, detector = self._floor_params, self._floor_detector
+            if params.minMarkerPerimeterRate != rate:
+                params.minMarkerPerimeterRate = rate
+                detector.setDetectorParameters(params)
+            corners, ids, _ = detector.detectMarkers(image[y0:y1, x0:x1])
             found = _detections(corners, ids, (x0, y0), False)
             all_corners.extend(found.corners)
             all_ids.extend(found.ids)
         kept_ids, kept_corners = _dedupe(all_ids, all_corners)
-        return Detections(kept_ids, kept_corners, tuple(rois), False)
+        return Detections(kept_ids, kept_corners, tuple(roi for _, roi in searches), False)
 
     def _rois(self, shape: tuple[int, ...]) -> list[tuple[int, Roi]]:
         """(marker id, region) to search: the robot (where its motion takes it), the target, and
@@ -412,6 +425,25 @@ def _detector_params() -> cv2.aruco.DetectorParameters:
     # bits read from 8 px a cell, not 4: a marker some 20 px across under a tilted lens was
     # missed in every frame at some poses (800x450 camera); it costs no more
     params.perspectiveRemovePixelPerCell = 8
+    return params
+
+
+def _coarse_params() -> cv2.aruco.DetectorParameters:
+    """For the half-resolution look at a whole frame, which only says where to look in full
+    resolution: adaptive thresholds of 3 and 13 pixels, not also 23 (a third of the cost; it
+    finds every marker the three find on the test scenes, and a miss costs a full search)."""
+    params = _detector_params()
+    params.adaptiveThreshWinSizeMax = 13
+    return params
+
+
+def _floor_params() -> cv2.aruco.DetectorParameters:
+    """For a region around a floor marker (the target, a corner marker): one adaptive threshold
+    instead of three and no corner refinement, since its corners are refined by cornerSubPix
+    after (see ``Tracker._refined``); half the cost of the robot's search."""
+    params = _detector_params()
+    params.adaptiveThreshWinSizeMin = params.adaptiveThreshWinSizeMax = FLOOR_THRESHOLD_WINDOW_PX
+    params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_NONE
     return params
 
 
