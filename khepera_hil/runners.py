@@ -10,6 +10,8 @@ seeded by its arguments alone the results do not depend on where or in which ord
 from __future__ import annotations
 
 import contextlib
+import heapq
+import itertools
 import multiprocessing
 from collections.abc import Callable, Hashable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor, wait
@@ -35,6 +37,10 @@ class Job:
     trials: int = 0
     then: Callable[[Any], list[Job]] | None = field(default=None, compare=False)
     """Follow-up jobs made (on the caller's side) from this job's result."""
+    priority: float = 0.0
+    """Which waiting job a free worker takes first (highest; ties in the order made): its
+    estimated cost, so the longest start first and none is left running alone at the end,
+    or more for a job that others wait on. It orders the work, never changes a result."""
 
 
 def run_jobs(
@@ -42,22 +48,35 @@ def run_jobs(
     jobs: list[Job],
     total_trials: int,
     progress: TrialProgress | None = None,
+    *,
+    slots: int | None = None,
 ) -> dict[Hashable, Any]:
     """Run ``jobs`` and their follow-ups on ``executor``: {job key: result}.
 
-    The first failing job's exception is raised once the others already running are done.
+    With ``slots`` (the executor's workers) at most that many jobs are handed to it at a time,
+    and each free slot takes the waiting job of highest ``priority``, follow-ups included;
+    without, every job is handed over as soon as it exists, highest priority first. The first
+    failing job's exception is raised as soon as it is seen (no further job is started).
     """
     results: dict[Hashable, Any] = {}
     pending: dict[Future, Job] = {}
+    waiting: list[tuple[float, int, Job]] = []  # a heap: (-priority, order made, job)
+    order = itertools.count()
     done_trials = 0
 
-    def submit(batch: list[Job]) -> None:
+    def add(batch: list[Job]) -> None:
         for job in batch:
+            heapq.heappush(waiting, (-job.priority, next(order), job))
+
+    def start() -> None:
+        while waiting and (slots is None or len(pending) < slots):
+            job = heapq.heappop(waiting)[2]
             pending[executor.submit(job.fn, *job.args)] = job
 
-    submit(jobs)
+    add(jobs)
     if progress:
         progress(0, total_trials)
+    start()
     while pending:
         finished, _ = wait(list(pending), return_when=FIRST_COMPLETED)
         for future in finished:
@@ -65,9 +84,10 @@ def run_jobs(
             results[job.key] = future.result()
             done_trials += job.trials
             if job.then is not None:
-                submit(job.then(results[job.key]))
+                add(job.then(results[job.key]))
             if progress:
                 progress(done_trials, total_trials)
+        start()
     return results
 
 

@@ -228,17 +228,22 @@ def make_pairs(n: int, seed: int, arena_mm: tuple[float, float]) -> list[tuple[P
     return pairs
 
 
-def steering_for(condition: Condition, ekm: ExtendedKohonenMap) -> EkmSteering | AnalyticSteering:
-    """A fresh steering for a condition (the map is copied, so adaptation stays within it)."""
+def steering_for(
+    condition: Condition, ekm: ExtendedKohonenMap | None
+) -> EkmSteering | AnalyticSteering:
+    """A fresh steering for a condition (the map is copied, so adaptation stays within it;
+    the analytic steering needs none)."""
     if condition.steering is SteeringKind.ANALYTIC:
         return AnalyticSteering()
+    if ekm is None:
+        raise ValueError(f"the {condition.steering} steering needs a trained map")
     return EkmSteering(copy.deepcopy(ekm))
 
 
 def run_condition(
     name: str,
     condition: Condition,
-    ekm: ExtendedKohonenMap,
+    ekm: ExtendedKohonenMap | None,
     config: ExperimentConfig,
     run_name: str = "",
 ) -> list[Run]:
@@ -319,9 +324,12 @@ def run_fig6(
     named = {**todo, **todo_base}
     plan = units(c, sw)
     t0 = time.perf_counter()
-    jobs = [_unit_job(u, named, ekm, progress) for u in plan]
-    with executor(sw, min(c.workers, len(plan) * len(named))) as ex:
-        done = run_jobs(ex, jobs, len(jobs) * len(named) * c.pairs, trial_progress(trials))
+    jobs = [j for u in plan for j in _unit_job(u, named, ekm, progress)]
+    workers = min(c.workers, len(plan) * len(named))
+    with executor(sw, workers) as ex:
+        slots = None if sw.dask is not None else workers
+        total = len(plan) * len(named) * c.pairs
+        done = run_jobs(ex, jobs, total, trial_progress(trials), slots=slots)
     runs = {(u.name, n): done[(u.name, n)] for u in plan for n in named}
     rows = [r.trial(u, n, i) for u in plan for n in named for i, r in enumerate(runs[u.name, n])]
     write_rows(out / TRIALS_FILE, rows)
@@ -336,27 +344,50 @@ def run_fig6(
     return result
 
 
+COST: dict[str, float] = {
+    "camera": 11.0,
+    "blind": 4.0,
+    "halved_camera": 25.0,
+    "halved_every_2": 38.0,
+    "halved_every_5": 16.0,
+    "halved_every_10": 7.0,
+    "halved_adapt_every_5": 12.0,
+    "analytic": 10.0,
+    "camera_2phi": 14.0,
+    "halved_camera_2phi": 24.0,
+}
+"""CPU seconds each condition took in a default run (100 pairs, 1280x720, recording on): what
+the longest-first order of the conditions goes by (a condition not listed counts as camera).
+It orders the work, never changes a result."""
+COLLECT_COST = 14.0
+"""The same for collecting and training a map."""
+
+
 def _unit_job(
     unit: Unit,
     named: dict[str, Condition],
     ekm: ExtendedKohonenMap | None,
     progress: Progress | None,
-) -> Job:
-    """Train the unit's map (unless one is given), then drive every condition with it."""
+) -> list[Job]:
+    """The unit's map trained (unless one is given), then every condition driven with it; a
+    condition that needs no map (the analytic baseline) starts at once, beside the training.
+
+    Longest first: the training, on which the rest waits, then each condition by its cost.
+    """
+
+    def job(n: str, map_: ExtendedKohonenMap | None) -> Job:
+        args = (n, named[n], map_, unit.config, unit.run_name(f"fig6-{n}"))
+        cost = COST.get(n, COST["camera"])
+        return Job((unit.name, n), run_condition, args, unit.config.pairs, priority=cost)
+
+    mapless = [n for n, cond in named.items() if cond.steering is SteeringKind.ANALYTIC]
+    with_map = [n for n in named if n not in mapless]
 
     def drive(map_: ExtendedKohonenMap) -> list[Job]:
-        return [
-            Job(
-                (unit.name, n),
-                run_condition,
-                (n, cond, map_, unit.config, unit.run_name(f"fig6-{n}")),
-                unit.config.pairs,
-            )
-            for n, cond in named.items()
-        ]
+        return [job(n, map_) for n in with_map]
 
     if ekm is not None:
-        return Job(unit.name, given_map, (ekm,), then=drive)
+        return [Job(unit.name, given_map, (ekm,), then=drive, priority=math.inf)]
 
     def trained(t: TrainedMap) -> list[Job]:
         if progress:
@@ -368,7 +399,15 @@ def _unit_job(
             )
         return drive(t.ekm)
 
-    return Job(unit.name, train_map, (unit.config, unit.run_name("collect")), then=trained)
+    waiting_on_map = COLLECT_COST + sum(COST.get(n, COST["camera"]) for n in with_map)
+    train = Job(
+        unit.name,
+        train_map,
+        (unit.config, unit.run_name("collect")),
+        then=trained,
+        priority=waiting_on_map,
+    )
+    return [train, *(job(n, None) for n in mapless)]
 
 
 def _draw(

@@ -44,6 +44,23 @@ def fig6(tmp_path_factory):
     return out, result
 
 
+def test_the_analytic_baseline_starts_beside_the_training_and_the_longest_go_first():
+    from khepera_hil.experiments import fig6 as f6
+    from khepera_hil.experiments.sweep import units
+
+    unit = units(SMALL, ex.Sweep())[0]
+    named = {**ex.CONDITIONS, **ex.BASELINES}
+    train, analytic = f6._unit_job(unit, named, None, None)
+    assert train.fn is f6.train_map and analytic.key == (unit.name, "analytic")
+    assert analytic.args[2] is None  # no map: it need not wait for one
+    ekm = ExtendedKohonenMap(2, 2, 2, 2, seed=0)
+    assert train.then is not None
+    driven = sorted(train.then(f6.TrainedMap(ekm, {"quality": {}}, "")), key=lambda j: -j.priority)
+    assert {j.key[1] for j in driven} == set(named) - {"analytic"}
+    assert driven[0].key[1] == "halved_every_2" and driven[-1].key[1] == "blind"
+    assert train.priority > sum(j.priority for j in driven)  # what waits on it
+
+
 def test_pairs_respect_walls_and_distances():
     pairs = ex.make_pairs(200, 3, (1000.0, 750.0))
     assert pairs == ex.make_pairs(200, 3, (1000.0, 750.0))
