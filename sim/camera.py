@@ -60,6 +60,7 @@ LAMP_RADIUS_MM = 12.0
 LAMP_GLOW_SIGMA_MM = 45.0
 WALL_THICKNESS_MM = 8.0
 BODY_RADIUS_MM = RobotParams().body_radius_mm  # when there is no world to ask
+AXLE_MM = RobotParams().axle_mm
 MAX_BLUR_SAMPLES = 48  # poses averaged for motion blur, at most
 _STATIC: dict[tuple, np.ndarray] = {}
 """The last fixed layer built, shared (read only) by cameras of the same config and obstacles."""
@@ -328,32 +329,39 @@ class SyntheticCamera(FrameSource):
         and read box-filtered at the pose's pixel centres, which is what supersampling the
         whole robot again at each pose gives, for a small part of the cost."""
         base, top, card = self._robot_outline(robot)
-        moves = [_rigid(p) @ np.linalg.inv(_rigid(robot)) for p in poses]
-        z_top = self.layout.robot_height_mm
-        foot, plane = self._on_canvas(moves, 0.0), self._on_canvas(moves, z_top)
-        reach = np.vstack([_through(foot, base), _through(plane, np.vstack([top, card]))])
-        roi = self._model.canvas_roi(reach)
+        outline = np.vstack([base, top, card])
+        own = _box(outline)
+        still = len(poses) == 1 and poses[0] == robot
+        moves = _rigid(poses) @ np.linalg.inv(_rigid([robot])[0])
+        plane = self._on_canvas(moves, self.layout.robot_height_mm)
+        if still:
+            roi = self._model.canvas_roi(outline)
+        else:  # the robot's box at every pose, a pixel to spare for the foot's parallax
+            x0, y0, x1, y1 = own
+            box = np.array([[x0 - 1, y0 - 1], [x1, y0 - 1], [x1, y1], [x0 - 1, y1]], np.float64)
+            roi = self._model.canvas_roi(_through(plane, box))
         if roi is None:
             return None
-        own = _box(np.vstack([base, top, card]))
 
         def draw(canvas: np.ndarray) -> None:
             s = self.config.supersample
             layer = self._robot_layer(robot, base, top, own)
-            if len(poses) == 1 and poses[0] == robot:  # a still robot: no blur to compute
-                patch = downsample(Patch(own, layer), s)
-                assert patch is not None
-                self._composite(canvas, _crop(patch, roi))
+            # the mean of the s x s supersamples around each one: at a pixel centre, its area
+            # average (the index of pixel centres is s // 2 - (s - 1) / 2 off: the anchor)
+            boxed = cv2.boxFilter(layer, cv2.CV_32F, (s, s), borderType=cv2.BORDER_CONSTANT)
+            if still:  # no blur to compute: the pixels are every s-th box mean
+                pixels = Patch(own, boxed[s // 2 :: s, s // 2 :: s])
+                self._composite(canvas, _crop(pixels, roi))
                 return
-            self._composite(canvas, Patch(roi, _blurred(layer, own, roi, plane, s)))
+            self._composite(canvas, Patch(roi, _blurred(boxed, own, roi, plane, s)))
 
         return Sprite(("robot", tuple(poses)), roi, draw)
 
-    def _on_canvas(self, moves: Sequence[np.ndarray], z_mm: float) -> np.ndarray:
+    def _on_canvas(self, moves: np.ndarray, z_mm: float) -> np.ndarray:
         """Floor rigid motions (n, 3, 3) as the canvas homographies they give the plane at
         height z_mm."""
         to_canvas = self._model.plane_to_canvas(z_mm)
-        return to_canvas @ np.asarray(moves) @ np.linalg.inv(to_canvas)
+        return to_canvas @ moves @ np.linalg.inv(to_canvas)
 
     def _robot_outline(self, pose: Pose) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Canvas pixels of the body's floor circle, its top circle and the top card's corners."""
@@ -365,25 +373,28 @@ class SyntheticCamera(FrameSource):
         return m.to_canvas(circle, 0.0), m.to_canvas(circle, z_top), card
 
     def _robot_layer(self, pose: Pose, base: np.ndarray, top: np.ndarray, roi: Roi) -> np.ndarray:
-        """The robot at one pose, supersampled into roi (premultiplied BGRA float32)."""
+        """The robot at one pose, supersampled into roi (premultiplied BGRA uint8)."""
         s = self.config.supersample
         a = ss_transform(roi[0], roi[1], s)
         body = np.zeros(((roi[3] - roi[1]) * s, (roi[2] - roi[0]) * s, 4), np.uint8)
         hull = cv2.convexHull(apply(a, np.vstack([base, top])).astype(np.float32))
         fill(body, hull.reshape(-1, 2), (*BODY_BGR, 255.0))
         fill(body, apply(a, top), (*BODY_TOP_BGR, 255.0))
-        layer = self._warp_card(
-            self.layout.robot_id, pose.point, pose.theta_rad, self.layout.robot_height_mm, roi
+        tex, side_mm = self._cards[self.layout.robot_id]
+        z_top = self.layout.robot_height_mm
+        to_canvas = self._model.plane_to_canvas(z_top)
+        warp = a @ to_canvas @ card_to_plane(tex.shape[0], side_mm, pose.point, pose.theta_rad)
+        size = (body.shape[1], body.shape[0])
+        layer = cv2.warpPerspective(
+            tex, warp, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0
         )
         h, w = body.shape[:2]  # the body is drawn only in its hull's box: blend just there
         x0, y0 = np.floor(hull.reshape(-1, 2).min(axis=0)).astype(int) - 2
         x1, y1 = np.ceil(hull.reshape(-1, 2).max(axis=0)).astype(int) + 3
         box = (slice(max(y0, 0), min(y1, h)), slice(max(x0, 0), min(x1, w)))
-        under = body[box].astype(np.float32)  # the body, seen where the card lets it through
-        through = 1.0 - layer[box][..., 3] / 255.0
-        for c in range(4):  # channel by channel: a broadcast over 4 channels is much slower
-            under[..., c] *= through
-        layer[box] += under
+        # the body, seen where the card lets it through (to half a level, in uint8)
+        through = cv2.merge([cv2.bitwise_not(layer[box][..., 3])] * 4)
+        layer[box] = cv2.add(layer[box], cv2.multiply(body[box], through, scale=1 / 255))
         return layer
 
     def _composite(self, canvas: np.ndarray, patch: Patch | None, *, lit: bool = True) -> None:
@@ -457,9 +468,10 @@ class SyntheticCamera(FrameSource):
         if smear_px < 0.05:
             return [robot]
         n = min(MAX_BLUR_SAMPLES, math.ceil(2 * smear_px) + 1)
-        axle = RobotParams().axle_mm
+        axle = AXLE_MM
         poses = []
-        for t in np.linspace(-exposure_s / 2, exposure_s / 2, n):
+        for k in range(n):
+            t = exposure_s * (k / (n - 1) - 0.5)
             dl, dr = (v_mm_s - omega * axle / 2) * t, (v_mm_s + omega * axle / 2) * t
             poses.append(arc_step(robot, dl, dr, axle))
         return poses
@@ -487,16 +499,21 @@ def _layout_ids(layout: MarkerLayout) -> list[int]:
     return [layout.robot_id, layout.target_id, *layout.corner_ids]
 
 
-def _rigid(pose: Pose) -> np.ndarray:
-    """The floor homography that puts the robot frame at ``pose``."""
-    c, s = math.cos(pose.theta_rad), math.sin(pose.theta_rad)
-    return np.array([[c, -s, pose.x_mm], [s, c, pose.y_mm], [0.0, 0.0, 1.0]])
+def _rigid(poses: Sequence[Pose]) -> np.ndarray:
+    """The floor homographies (n, 3, 3) that put the robot frame at each pose."""
+    x, y, th = np.array([(p.x_mm, p.y_mm, p.theta_rad) for p in poses]).T
+    c, s = np.cos(th), np.sin(th)
+    out = np.zeros((len(poses), 3, 3))
+    out[:, 0, 0], out[:, 0, 1], out[:, 0, 2] = c, -s, x
+    out[:, 1, 0], out[:, 1, 1], out[:, 1, 2] = s, c, y
+    out[:, 2, 2] = 1.0
+    return out
 
 
 def _through(hs: np.ndarray, pts: np.ndarray) -> np.ndarray:
     """Points (m, 2) through each of the homographies (n, 3, 3): (n * m, 2)."""
-    p = np.einsum("nij,mj->nmi", hs, np.column_stack([pts, np.ones(len(pts))]))
-    return (p[..., :2] / p[..., 2:]).reshape(-1, 2)
+    p = hs @ np.column_stack([pts, np.ones(len(pts))]).T  # (n, 3, m)
+    return (p[:, :2] / p[:, 2:]).transpose(0, 2, 1).reshape(-1, 2)
 
 
 def _box(pts: np.ndarray) -> Roi:
@@ -512,18 +529,18 @@ def _crop(patch: Patch, roi: Roi) -> Patch:
     return Patch(roi, patch.bgra[roi[1] - y0 : roi[3] - y0, roi[0] - x0 : roi[2] - x0])
 
 
-def _blurred(layer: np.ndarray, own: Roi, roi: Roi, moves: np.ndarray, s: int) -> np.ndarray:
-    """The supersampled ``layer`` (drawn over the box ``own``) moved by each canvas homography
-    in ``moves``, averaged over them, in canvas pixels over ``roi``.
+def _blurred(boxed: np.ndarray, own: Roi, roi: Roi, moves: np.ndarray, s: int) -> np.ndarray:
+    """A supersampled layer drawn over the box ``own``, given as its s x s box filter
+    ``boxed``, moved by each canvas homography in ``moves`` and averaged over them, in canvas
+    pixels over ``roi``.
 
-    The s x s box filter of the layer, read at a point, is the area average of the canvas
-    pixel centred there; read (bilinearly, between samples a 1/s pixel apart) at where each
-    pixel centre of ``roi`` comes from under a move, it is that pixel of the moved drawing."""
-    boxed = cv2.boxFilter(layer, -1, (s, s), borderType=cv2.BORDER_CONSTANT)
+    The box filter read at a point is the area average of the canvas pixel centred there; read
+    (bilinearly, between samples a 1/s pixel apart) at where each pixel centre of ``roi``
+    comes from under a move, it is that pixel of the moved drawing."""
     # canvas pixel -> supersampled coordinate -> index into the box filter (its anchor is s // 2)
     to_boxed = translate(s // 2 - (s - 1) / 2, s // 2 - (s - 1) / 2) @ ss_transform(*own[:2], s)
     w, h = roi[2] - roi[0], roi[3] - roi[1]
-    acc = np.zeros((h, w, layer.shape[2]), np.float32)
+    acc = np.zeros((h, w, boxed.shape[2]), np.float32)
     for move in moves:
         warp = to_boxed @ np.linalg.inv(move) @ translate(roi[0], roi[1])
         acc += cv2.warpPerspective(

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -85,6 +85,7 @@ class CameraModel:
     map2: np.ndarray
     gain: np.ndarray  # (h, w) float32 lighting on the canvas
     tiles: np.ndarray  # (4, th, tw): canvas x0, x1, y0, y1 each LENS_TILE_PX output tile reads
+    _planes: dict[float, np.ndarray] = field(default_factory=dict, compare=False, repr=False)
 
     @classmethod
     def build(cls, cfg: CameraConfig, layout: MarkerLayout) -> CameraModel:
@@ -107,11 +108,18 @@ class CameraModel:
         return cls(k, dist, r, t, rotation, origin, size, map1, map2, gain, tiles)
 
     def plane_to_canvas(self, z_mm: float) -> np.ndarray:
-        """Homography from (x_mm, y_mm) on the plane at height z_mm to undistorted canvas pixels."""
-        r, t = self.rotation, self.tvec.reshape(3)
-        plane = np.column_stack([r[:, 0], r[:, 1], r[:, 2] * z_mm + t])
-        ox, oy = self.canvas_origin
-        return translate(-ox, -oy) @ self.camera_matrix @ plane
+        """Homography from (x_mm, y_mm) on the plane at height z_mm to undistorted canvas pixels
+        (kept per height: a frame asks for the same few many times; do not modify it)."""
+        h = self._planes.get(z_mm)
+        if h is None:
+            if len(self._planes) > 16:
+                self._planes.clear()
+            r, t = self.rotation, self.tvec.reshape(3)
+            plane = np.column_stack([r[:, 0], r[:, 1], r[:, 2] * z_mm + t])
+            ox, oy = self.canvas_origin
+            h = self._planes[z_mm] = translate(-ox, -oy) @ self.camera_matrix @ plane
+            h.flags.writeable = False
+        return h
 
     def to_canvas(self, points_mm: np.ndarray, z_mm: float) -> np.ndarray:
         """Points (n, 2) on the plane at height z_mm to canvas pixels (n, 2)."""
