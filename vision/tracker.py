@@ -6,6 +6,8 @@ mapped onto the plane of the marker, ``robot_height_mm`` above the floor, so the
 robot's floor position, free of parallax. In tracking mode the tracker looks in small regions
 around where the markers were and falls back to the whole frame only when it must: the robot
 is not where it was, a corner marker moved, or a marker vanished that the robot does not cover.
+A target whose region shows what it showed when the target was found there is not looked for
+again: it has not moved.
 """
 
 from __future__ import annotations
@@ -40,6 +42,11 @@ COARSE_MIN_SIDE_PX = 960
 """Frames at least this wide (or high) are searched whole at half resolution first."""
 OUTSIDE_MARGIN_MM = 100.0
 """A robot pose farther than this outside the arena is refused (the body never leaves it)."""
+UNCHANGED_LEVELS = 40
+UNCHANGED_SHARE = 0.002
+"""A region where at most this share of the pixels differ by more than UNCHANGED_LEVELS grey
+levels from when the target was found there shows the target where it was (see
+``Tracker._target_unchanged``)."""
 FLOOR_THRESHOLD_WINDOW_PX = 13
 """The adaptive threshold's window around a floor marker (OpenCV tries 3, 13 and 23)."""
 _SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_MAX_ITER + cv2.TERM_CRITERIA_EPS, 30, 0.01)
@@ -150,6 +157,8 @@ class Tracker:
         self._corner_px: dict[int, np.ndarray] = {}
         self._frames = 0
         self._seen_whole = self._every_marker()  # what the last full-resolution search found
+        self._target_ref: tuple[Roi, np.ndarray] | None = None  # region, grey, last found
+        self._kept: np.ndarray | None = None  # the target's corners the region was kept for
 
     @property
     def mapping(self) -> FloorMapping | None:
@@ -167,6 +176,7 @@ class Tracker:
         self._filter.reset()
         self._robot_px.clear()
         self._target_px = None
+        self._target_ref = None
         self._corner_px.clear()
         self._seen_whole = self._every_marker()
         self.detections = Detections()
@@ -177,6 +187,7 @@ class Tracker:
         self._filter.reset()
         self._robot_px.clear()
         self._target_px = None
+        self._target_ref = None
         self._seen_whole = self._every_marker()
 
     def _every_marker(self) -> set[int]:
@@ -203,8 +214,10 @@ class Tracker:
             w, h = self.intrinsics.size
             detail = f"intrinsics are for {w}x{h} images, the frame is {size[0]}x{size[1]}"
             return Observation(t_s, None, None, TrackingStatus.NO_CALIBRATION, detail, index)
-        self.detections = self._refined(image, self._detect(image))
-        return self._observe(t_s, index, size)
+        self.detections = self._detect(image)
+        obs = self._observe(t_s, index, size)
+        self._remember_target(image)
+        return obs
 
     # ------------------------------------------------------------ detection
 
@@ -214,12 +227,47 @@ class Tracker:
         self._frames += 1
         if self._tracking():
             searches = self._rois(image.shape)
-            found = self._detect_in(image, searches)
+            looks = [s for s in searches if not self._target_unchanged(image, s)]
+            found = self._refined(image, self._detect_in(image, looks))
+            if len(looks) < len(searches):  # the target is where it was: its corners as they were
+                assert self._target_px is not None
+                ids, corners = _dedupe(
+                    [self.layout.target_id, *found.ids], [self._target_px, *found.corners]
+                )
+                found = Detections(ids, corners, tuple(roi for _, roi in searches), False)
             if self._regions_do(found, searches):
                 self._since_full += 1
                 return found
         self._since_full = 0
-        return self._search_whole(image)
+        return self._refined(image, self._search_whole(image))
+
+    def _target_unchanged(self, image: np.ndarray, search: tuple[int, Roi]) -> bool:
+        """Whether ``search`` is the target's and its region shows what it showed when the
+        target was last found there (up to sensor noise): then it has not moved, and need not
+        be looked for again. A change of more than UNCHANGED_LEVELS grey levels in more than
+        UNCHANGED_SHARE of the region's pixels (a marker moved by about a fifth of a pixel, a hand,
+        the robot, a change of light) is a change."""
+        marker_id, roi = search
+        if marker_id != self.layout.target_id or self._target_ref is None:
+            return False
+        ref_roi, ref = self._target_ref
+        if ref_roi != roi:
+            return False
+        d = cv2.absdiff(_grey(image, roi), ref)
+        _, changed = cv2.threshold(d, UNCHANGED_LEVELS, 255, cv2.THRESH_BINARY)
+        return cv2.countNonZero(changed) <= UNCHANGED_SHARE * d.size
+
+    def _remember_target(self, image: np.ndarray) -> None:
+        """Keep the target's region as this frame shows it when the target was found in it
+        (see :meth:`_target_unchanged`)."""
+        found = self.detections.of(self.layout.target_id)
+        if len(found) != 1 or self._target_px is None:
+            self._target_ref = None
+            return
+        roi = self._floor_box(self._target_px, image.shape)
+        if self._target_ref is None or self._target_ref[0] != roi or found[0] is not self._kept:
+            self._target_ref = (roi, _grey(image, roi).copy())
+            self._kept = found[0]
 
     def _regions_do(self, found: Detections, searches: list[tuple[int, Roi]]) -> bool:
         """The robot found in its region, no corner marker moved (a bumped camera), and every
@@ -341,8 +389,14 @@ class Tracker:
             turn = ids[self._frames % len(ids)]
             floor.append((turn, self._corner_px[turn]))
         for marker_id, px in floor:
-            searches.append((marker_id, _box(px.mean(axis=0), 1.2 * _extent(px), w, h)))
+            searches.append((marker_id, self._floor_box(px, shape)))
         return searches
+
+    @staticmethod
+    def _floor_box(corners: np.ndarray, shape: tuple[int, ...]) -> Roi:
+        """The region a floor marker (the target, a corner marker) is looked for in."""
+        h, w = shape[:2]
+        return _box(corners.mean(axis=0), 1.2 * _extent(corners), w, h)
 
     # ------------------------------------------------------------ geometry
 
@@ -456,6 +510,13 @@ def _detections(
     shift = np.array(offset, dtype=np.float64)
     pts = tuple(np.asarray(c, dtype=np.float64).reshape(4, 2) + shift for c in corners)
     return Detections(tuple(int(i) for i in ids.reshape(-1)), pts, (), full)
+
+
+def _grey(image: np.ndarray, roi: Roi) -> np.ndarray:
+    """A region of the image in grey."""
+    x0, y0, x1, y1 = roi
+    crop = image[y0:y1, x0:x1]
+    return crop if crop.ndim == 2 else cv2.cvtColor(crop, cv2.COLOR_BGR2GRAY)
 
 
 def _dedupe(ids: list[int], corners: list[np.ndarray]) -> tuple[tuple[int, ...], tuple]:

@@ -345,6 +345,39 @@ def test_a_robot_on_the_target_keeps_to_region_search():
     assert away.target.distance_to(target) < 1.0  # seen again where it was
 
 
+def test_a_target_that_stays_put_is_not_looked_for_again_until_it_moves():
+    cam = camera()
+    tracker = Tracker(LAYOUT, intrinsics_of(cam))
+    floor = tracker._floor_detector
+    looked: list[tuple[int, ...]] = []
+
+    class Counting:  # the floor markers' detector, counting the regions it is given
+        def detectMarkers(self, image):
+            looked.append(image.shape)
+            return floor.detectMarkers(image)
+
+        def setDetectorParameters(self, params):
+            floor.setDetectorParameters(params)
+
+    target = Point(700.0, 500.0)
+    poses = drive(12)
+    assert tracker.track(frame(cam.render(poses[0], target), 0)).target.distance_to(target) < 1
+    found = tracker.detections.of(LAYOUT.target_id)[0].copy()
+    tracker._floor_detector = Counting()
+    for i, p in enumerate(poses[1:], 1):
+        obs = tracker.track(frame(cam.render(p, target), i))
+        assert obs.ok and obs.target.distance_to(target) < 1.0
+        assert not tracker.detections.full_frame
+        assert np.array_equal(tracker.detections.of(LAYOUT.target_id)[0], found)  # as it was
+    assert len(looked) == len(poses) - 1  # one corner marker a frame, never the target
+    for i, moved in enumerate([Point(702.0, 500.0), Point(702.0, 500.0)], 12):
+        o = tracker.track(frame(cam.render(poses[-1], moved), i))
+        assert o.target.distance_to(moved) < 1.0  # moved 2 mm: looked for and found there
+    assert len(looked) == len(poses) + 2  # the target once, then kept again
+    cover(image := cam.render(poses[-1], moved), cam, moved, 15.0)  # a hand over half of it
+    assert tracker.track(frame(image, 14)).target is None
+
+
 def test_a_target_put_down_later_is_found_by_a_periodic_whole_frame_search():
     cam = camera()
     poses = drive(30, v_mm_s=150.0, omega=0.3)
