@@ -42,6 +42,11 @@ COARSE_MIN_SIDE_PX = 960
 """Frames at least this wide (or high) are searched whole at half resolution first."""
 OUTSIDE_MARGIN_MM = 100.0
 """A robot pose farther than this outside the arena is refused (the body never leaves it)."""
+ROBOT_REACH = 1.25
+"""The robot is looked for within this many marker diagonals (plus its last motion) of where
+its motion takes it: its marker and the card's quiet zone, with half a diagonal to spare for a
+change of speed. 1.5 searched 44 % more pixels; with 1.25 the robot is missed in about one more
+closed-loop step in 140, and found by the whole-frame search that follows."""
 UNCHANGED_LEVELS = 40
 UNCHANGED_SHARE = 0.002
 """A region where at most this share of the pixels differ by more than UNCHANGED_LEVELS grey
@@ -379,7 +384,7 @@ class Tracker:
         side = float(np.linalg.norm(last[0] - last[2]))
         centre = last.mean(axis=0)
         motion = centre - self._robot_px[0].mean(axis=0) if len(self._robot_px) == 2 else 0.0
-        reach = 1.5 * side + float(np.linalg.norm(motion))
+        reach = ROBOT_REACH * side + float(np.linalg.norm(motion))
         searches = [(self.layout.robot_id, _box(centre + motion, reach, w, h))]
         floor = []
         if self._target_px is not None:
