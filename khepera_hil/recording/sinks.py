@@ -2,14 +2,20 @@
 
 from __future__ import annotations
 
+import logging
+import socket
 import threading
 from datetime import datetime
 from pathlib import Path
 from typing import Any
+from urllib.parse import urlsplit
 
 from khepera_hil.config import DEFAULT_VIEWER_URL
 
 APPLICATION_ID = "khepera-hil"
+VIEWER_PROBE_TIMEOUT_S = 0.5
+
+log = logging.getLogger(__name__)
 
 
 class RecordingError(Exception):
@@ -69,11 +75,27 @@ class Streams:
             self._file.flush()
 
     def disconnect(self) -> None:
-        """Finish the file now; let viewers drain in the background (a dead one takes seconds)."""
+        """Finish the file now; let viewers drain in the background (a dead one takes seconds).
+
+        The drain threads are not daemons: the interpreter waits for them at exit, because a
+        daemon thread still inside rerun's disconnect when Python finalizes aborts the process.
+        """
         if self._file is not None:
             self._file.disconnect()
         for v in self._viewers:
-            threading.Thread(target=v.disconnect, daemon=True).start()
+            threading.Thread(target=v.disconnect, name="rerun-viewer-drain").start()
+
+
+def viewer_listening(url: str, timeout_s: float = VIEWER_PROBE_TIMEOUT_S) -> str | None:
+    """None if something accepts connections at the viewer ``url``'s host and port, else why not."""
+    parts = urlsplit(url.removeprefix("rerun+"))
+    host = parts.hostname or "127.0.0.1"
+    try:
+        port = parts.port or (443 if parts.scheme == "https" else 80)
+        with socket.create_connection((host, port), timeout=timeout_s):
+            return None
+    except (OSError, ValueError) as e:
+        return str(e) or type(e).__name__
 
 
 def open_streams(
@@ -97,7 +119,11 @@ def open_streams(
         rr.spawn(connect=False)
         urls.append(DEFAULT_VIEWER_URL)
     if connect and connect not in urls:
-        urls.append(connect)
+        why = viewer_listening(connect)
+        if why is None:
+            urls.append(connect)
+        else:
+            log.warning("no rerun viewer at %s (%s): recording without it", connect, why)
     viewers = []
     for url in urls:
         viewer = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id)

@@ -145,8 +145,8 @@ def test_verbosity_counts_before_and_after_the_subcommand(argv, level):
 
 
 def test_a_run_to_a_viewer_that_is_not_there_keeps_stdout_json_and_stderr_plain(tmp_path):
-    """--json: only JSON on stdout; -vv after the subcommand logs the serial traffic; rerun's
-    own (ANSI-coloured) complaints about the missing viewer stay off a stderr that is a pipe."""
+    """--json: only JSON on stdout; -vv after the subcommand logs the serial traffic; the missing
+    viewer is one plain warning, and rerun's own ANSI-coloured lines stay off a piped stderr."""
     argv = ["goto", "--emulator", "--analytic", "--target", "300,300", "--camera-size", "640x480"]
     argv += ["--rrd", str(tmp_path / "g.rrd"), "--connect", "rerun+http://127.0.0.1:9/proxy"]
     proc = khepera(*argv, "--json", "-vv")
@@ -154,6 +154,7 @@ def test_a_run_to_a_viewer_that_is_not_there_keeps_stdout_json_and_stderr_plain(
     assert proc.returncode == 0, err
     assert json.loads(out)["reason"] == "arrived"  # the whole of stdout is one JSON object
     assert "DEBUG" in err and "D,0,0" in err  # the traffic, down to the final stop
+    assert "no rerun viewer at rerun+http://127.0.0.1:9/proxy" in err  # named, once, up front
     assert "\x1b[" not in err
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import logging
 import os
 import signal
 import socket
@@ -27,6 +28,7 @@ from khepera_hil.recording import (
     default_rrd_path,
     open_recorder,
 )
+from khepera_hil.recording.sinks import viewer_listening
 from khepera_hil.robot import Frame, Observation, Point, Pose, TrackingStatus, WheelSpeeds
 from tests.support.recording_runs import LOST_FRAMES, TARGET, record
 
@@ -482,16 +484,28 @@ def _log_and_flush(rec, steps: int = 30) -> float:
     return time.monotonic() - t0
 
 
-def test_a_viewer_that_is_not_there_neither_stalls_the_run_nor_starves_the_file(tmp_path):
+def test_a_viewer_that_is_not_there_is_named_and_neither_stalls_the_run_nor_starves_the_file(
+    tmp_path, caplog
+):
     path = tmp_path / "viewed.rrd"
     alone_s = _log_and_flush(Recorder.open("alone", path=tmp_path / "alone.rrd"))
-    viewed_s = _log_and_flush(
-        Recorder.open("viewed", path=path, connect="rerun+http://127.0.0.1:9/proxy")
-    )
+    url = f"rerun+http://127.0.0.1:{_free_port()}/proxy"
+    with caplog.at_level(logging.WARNING, logger="khepera_hil.recording.sinks"):
+        viewed_s = _log_and_flush(Recorder.open("viewed", path=path, connect=url))
+    assert f"no rerun viewer at {url}" in caplog.text
     # a flush that waited on the dead viewer would take its 5 s connect timeout, 30 times over
     assert viewed_s < alone_s + 5.0, "logging and flushing wait on the dead viewer"
     data = read_recording(path)
     assert data.complete and list(data.poses("truth")[0]) == list(range(30))
+
+
+def test_a_viewer_is_listening_where_a_socket_accepts_and_not_on_a_closed_port():
+    with socket.socket() as server:
+        server.bind(("127.0.0.1", 0))
+        server.listen()
+        assert viewer_listening(f"rerun+http://127.0.0.1:{server.getsockname()[1]}/proxy") is None
+    assert "refused" in viewer_listening(f"rerun+http://127.0.0.1:{_free_port()}/proxy")
+    assert viewer_listening("rerun+http://127.0.0.1:99999/proxy") is not None  # no such port
 
 
 def test_an_unwritable_path_is_a_recording_error_naming_it(tmp_path):
