@@ -5,6 +5,7 @@ import os
 import signal
 import sys
 import time
+from collections.abc import Generator
 
 import psutil
 import pytest
@@ -38,9 +39,12 @@ def started_by_the_suite() -> list[psutil.Process]:
     return found
 
 
-def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+@pytest.hookimpl(wrapper=True)
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> Generator[None]:
+    """After every other finish (pytest-xdist's shuts its workers down), fail on leftovers."""
+    yield
     if os.environ[SUITE_MARK].split("-")[0] != str(os.getpid()):
-        return  # an inner session (pytester): the outer one checks
+        return  # an inner session (pytester) or an xdist worker: the outer one checks
     deadline = time.monotonic() + LEFTOVER_GRACE_S  # a process being stopped may take a moment
     while (left := started_by_the_suite()) and time.monotonic() < deadline:
         time.sleep(0.2)

@@ -1,7 +1,5 @@
 """``python -m khepera_hil`` is the ``khepera-hil`` command."""
 
-import sys
+from khepera_hil.cli import console
 
-from khepera_hil.cli import main
-
-sys.exit(main())
+console()

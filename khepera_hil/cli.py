@@ -21,11 +21,13 @@ from collections.abc import Callable, Sequence
 from typing import NoReturn
 
 from khepera_hil import __version__, commands
+from khepera_hil.recording.sinks import wait_for_viewers
 
 EXIT_ERROR = 1
 EXIT_INTERRUPTED = 130
 EXIT_TERMINATED = 128 + signal.SIGTERM
 EXIT_BROKEN_PIPE = 128 + signal.SIGPIPE  # as a tool the pipe's SIGPIPE had ended
+VIEWER_DRAIN_TIMEOUT_S = 5.0
 
 
 class Terminated(BaseException):
@@ -175,5 +177,20 @@ def _error(args: argparse.Namespace, e: Exception) -> int:
     return EXIT_ERROR
 
 
+def console() -> None:
+    """The ``khepera-hil`` command: main(), then an exit that a hung live viewer cannot hold up."""
+    code = main()
+    if wait_for_viewers(VIEWER_DRAIN_TIMEOUT_S):
+        logging.getLogger(__name__).warning(
+            "a live viewer did not take the end of the run within %.0f s; not waiting for it "
+            "(the recording file is complete)",
+            VIEWER_DRAIN_TIMEOUT_S,
+        )
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)  # rerun would wait for that viewer at interpreter exit, for ever
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    console()

@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import psutil
+import pytest
 
 from conftest import SUITE_MARK, started_by_the_suite
 
@@ -31,18 +32,25 @@ def test_waits_for_its_child():
 """
 
 
-def _inner_suite(tmp_path: Path, test_source: str) -> subprocess.CompletedProcess:
+XDIST = [pytest.param(("-p", "no:xdist"), id="one-process"), pytest.param(("-n", "2"), id="xdist")]
+
+
+def _inner_suite(
+    tmp_path: Path, test_source: str, options: tuple[str, ...] = ()
+) -> subprocess.CompletedProcess:
     """A suite of one test file run with this repository's conftest, as its own session."""
     shutil.copy(ROOT / "conftest.py", tmp_path)
     (tmp_path / "test_inner.py").write_text(test_source)
     env = {k: v for k, v in os.environ.items() if k != SUITE_MARK}
     env["KHEPERA_HIL_LEFTOVER_GRACE_S"] = "0.5"
-    argv = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "test_inner.py"]
+    argv = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", *options]
+    argv.append("test_inner.py")
     return subprocess.run(argv, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120)
 
 
-def test_a_suite_that_leaves_a_process_behind_fails_names_it_and_ends_it(tmp_path):
-    run = _inner_suite(tmp_path, LEAKY)
+@pytest.mark.parametrize("options", XDIST)
+def test_a_suite_that_leaves_a_process_behind_fails_names_it_and_ends_it(tmp_path, options):
+    run = _inner_suite(tmp_path, LEAKY, options)
     assert run.returncode == 1, run.stdout + run.stderr
     assert "1 passed" in run.stdout  # the test itself passed: the guard failed the run
     assert "outlived it" in run.stderr and "time.sleep(120)" in run.stderr
@@ -50,8 +58,10 @@ def test_a_suite_that_leaves_a_process_behind_fails_names_it_and_ends_it(tmp_pat
     assert not psutil.pid_exists(pid) or psutil.Process(pid).status() == psutil.STATUS_ZOMBIE
 
 
-def test_a_tidy_suite_passes(tmp_path):
-    run = _inner_suite(tmp_path, TIDY)
+@pytest.mark.parametrize("options", XDIST)
+def test_a_tidy_suite_passes(tmp_path, options):
+    """Under pytest-xdist too: its workers carry the mark but are gone before the check."""
+    run = _inner_suite(tmp_path, TIDY, options)
     assert run.returncode == 0, run.stdout + run.stderr
 
 

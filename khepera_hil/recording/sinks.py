@@ -5,6 +5,7 @@ from __future__ import annotations
 import logging
 import socket
 import threading
+import time
 from datetime import datetime
 from pathlib import Path
 from typing import Any
@@ -83,7 +84,21 @@ class Streams:
         if self._file is not None:
             self._file.disconnect()
         for v in self._viewers:
-            threading.Thread(target=v.disconnect, name="rerun-viewer-drain").start()
+            drain = threading.Thread(target=v.disconnect, name="rerun-viewer-drain")
+            drain.start()
+            _drains.append(drain)
+
+
+_drains: list[threading.Thread] = []
+
+
+def wait_for_viewers(timeout_s: float) -> int:
+    """Wait up to ``timeout_s`` for viewers to take the end of their runs; how many have not."""
+    deadline = time.monotonic() + timeout_s
+    for drain in _drains:
+        drain.join(max(0.0, deadline - time.monotonic()))
+    _drains[:] = [d for d in _drains if d.is_alive()]
+    return len(_drains)
 
 
 def viewer_listening(url: str, timeout_s: float = VIEWER_PROBE_TIMEOUT_S) -> str | None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import logging
+import socket
 import subprocess
 import sys
 
@@ -12,6 +13,7 @@ import pytest
 from khepera_hil import __version__
 from khepera_hil.cli import EXIT_BROKEN_PIPE, _log_level, build_parser, main
 from khepera_hil.ekm import ModelFileError
+from khepera_hil.inspect_rrd import read_recording
 from tests.support.command_runner import run_command
 
 COMMANDS = sorted(build_parser()._subparsers._group_actions[0].choices)
@@ -156,6 +158,23 @@ def test_a_run_to_a_viewer_that_is_not_there_keeps_stdout_json_and_stderr_plain(
     assert "DEBUG" in err and "D,0,0" in err  # the traffic, down to the final stop
     assert "no rerun viewer at rerun+http://127.0.0.1:9/proxy" in err  # named, once, up front
     assert "\x1b[" not in err
+
+
+def test_a_live_viewer_that_never_answers_cannot_hold_the_command_at_exit(tmp_path):
+    """rerun waits for ever at exit for a peer that accepts but never speaks; the command gives
+    it a few seconds, says so, and exits with the run's own code and a complete file."""
+    with socket.socket() as server:
+        server.bind(("127.0.0.1", 0))
+        server.listen()
+        argv = ["goto", "--emulator", "--analytic", "--target", "300,300"]
+        argv += ["--camera-size", "640x480", "--rrd", str(tmp_path / "g.rrd")]
+        argv += ["--connect", f"rerun+http://127.0.0.1:{server.getsockname()[1]}/proxy"]
+        proc = khepera(*argv, "--json")
+        out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err
+    assert json.loads(out)["reason"] == "arrived"
+    assert "a live viewer did not take the end of the run" in err
+    assert read_recording(tmp_path / "g.rrd").complete
 
 
 def test_a_reader_that_stops_early_ends_the_command_quietly(tmp_path):

@@ -28,7 +28,7 @@ from khepera_hil.recording import (
     default_rrd_path,
     open_recorder,
 )
-from khepera_hil.recording.sinks import viewer_listening
+from khepera_hil.recording.sinks import viewer_listening, wait_for_viewers
 from khepera_hil.robot import Frame, Observation, Point, Pose, TrackingStatus, WheelSpeeds
 from tests.support.recording_runs import LOST_FRAMES, TARGET, record
 
@@ -497,6 +497,23 @@ def test_a_viewer_that_is_not_there_is_named_and_neither_stalls_the_run_nor_star
     assert viewed_s < alone_s + 5.0, "logging and flushing wait on the dead viewer"
     data = read_recording(path)
     assert data.complete and list(data.poses("truth")[0]) == list(range(30))
+
+
+def test_a_viewer_that_never_answers_is_drained_apart_and_waited_for_only_as_asked(tmp_path):
+    """A peer that accepts but never speaks: close() returns at once, the drain is still going
+    after a short wait, and ends once the peer goes (closing the listener resets the link)."""
+    server = socket.socket()
+    server.bind(("127.0.0.1", 0))
+    server.listen()
+    url = f"rerun+http://127.0.0.1:{server.getsockname()[1]}/proxy"
+    try:
+        seconds = _log_and_flush(Recorder.open("hung", path=tmp_path / "h.rrd", connect=url), 5)
+        assert seconds < 5.0
+        assert wait_for_viewers(0.2) == 1
+    finally:
+        server.close()
+    assert wait_for_viewers(30.0) == 0
+    assert read_recording(tmp_path / "h.rrd").complete
 
 
 def test_a_viewer_is_listening_where_a_socket_accepts_and_not_on_a_closed_port():
