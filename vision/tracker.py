@@ -12,6 +12,7 @@ again: it has not moved.
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections import deque
 from collections.abc import Sequence
@@ -164,6 +165,7 @@ class Tracker:
         self._seen_whole = self._every_marker()  # what the last full-resolution search found
         self._target_ref: tuple[Roi, np.ndarray] | None = None  # region, grey, last found
         self._kept: np.ndarray | None = None  # the target's corners the region was kept for
+        self._target_floor: tuple[FloorMapping, np.ndarray, Point] | None = None
 
     @property
     def mapping(self) -> FloorMapping | None:
@@ -307,10 +309,11 @@ class Tracker:
         for k, (i, c) in enumerate(zip(det.ids, det.corners, strict=True)):
             if i == self.layout.robot_id:
                 continue
-            module_px = float(np.abs(np.diff(c[:, 0])).max() + np.abs(np.diff(c[:, 1])).max()) / 8
-            win = int(np.clip(round(0.3 * module_px), 2, 5))
-            x0, y0 = (np.floor(c.min(axis=0)) - win - 2).astype(int).clip(0)
-            x1, y1 = np.ceil(c.max(axis=0)).astype(int) + win + 3
+            xs, ys = c[:, 0].tolist(), c[:, 1].tolist()  # four corners: plain floats are faster
+            module_px = (_largest_step(xs) + _largest_step(ys)) / 8
+            win = min(max(round(0.3 * module_px), 2), 5)
+            x0, y0 = (max(math.floor(min(v)) - win - 2, 0) for v in (xs, ys))
+            x1, y1 = (math.ceil(max(v)) + win + 3 for v in (xs, ys))
             patch = image[y0 : min(y1, h), x0 : min(x1, w)]
             grey = patch if patch.ndim == 2 else cv2.cvtColor(patch, cv2.COLOR_BGR2GRAY)
             pts = (c - (x0, y0)).astype(np.float32).reshape(-1, 1, 2)
@@ -428,7 +431,7 @@ class Tracker:
             return Observation(t_s, None, None, TrackingStatus.NO_CALIBRATION, detail, index)
         target = None
         if len(targets) == 1:
-            target = Point(*map(float, mapping.image_to_floor(targets[0]).mean(axis=0)))
+            target = self._target_on_floor(mapping, targets[0])
         elif len(targets) > 1:
             notes.append(f"{len(targets)} target markers seen; target ignored")
         if not robots:
@@ -450,6 +453,14 @@ class Tracker:
             return self._result(t_s, None, target, TrackingStatus.OUTSIDE_ARENA, notes, index)
         self._filter.update(pose, t_s)
         return self._result(t_s, pose, target, TrackingStatus.OK, notes, index)
+
+    def _target_on_floor(self, mapping: FloorMapping, corners_px: np.ndarray) -> Point:
+        """The target's floor position; the last one while mapping and corners are the same."""
+        last = self._target_floor
+        if last is None or last[0] is not mapping or last[1] is not corners_px:
+            point = Point(*map(float, mapping.image_to_floor(corners_px).mean(axis=0)))
+            last = self._target_floor = (mapping, corners_px, point)
+        return last[2]
 
     def _pose(self, mapping: FloorMapping, corners_px: np.ndarray) -> Pose:
         floor = mapping.image_to_floor(corners_px, self.layout.robot_height_mm)
@@ -515,6 +526,11 @@ def _detections(
     shift = np.array(offset, dtype=np.float64)
     pts = tuple(np.asarray(c, dtype=np.float64).reshape(4, 2) + shift for c in corners)
     return Detections(tuple(int(i) for i in ids.reshape(-1)), pts, (), full)
+
+
+def _largest_step(v: list[float]) -> float:
+    """The largest difference between neighbours in ``v``."""
+    return max(abs(b - a) for a, b in itertools.pairwise(v))
 
 
 def _grey(image: np.ndarray, roi: Roi) -> np.ndarray:
