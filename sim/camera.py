@@ -201,7 +201,8 @@ class SyntheticCamera(FrameSource):
             drawn = [s for s in sprites if s is not None]
             background, key = self._static_layer()
             if cfg.cached:
-                image = self._pool().add(self._frames.frame(background, key, drawn), self._count)
+                self._frames.frame(background, key, drawn)
+                image = self._pool().add_offset(self._frames.shifted, self._count)
             else:
                 image = full_frame(self._model, background, drawn)
                 image = fresh_noise(image, cfg.noise_sigma, cfg.seed, self._count)

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sim.camera_model import CameraModel, Roi
+from sim.camera_sensor import offset
 
 
 @dataclass(frozen=True)
@@ -44,6 +45,7 @@ class FrameCache:
         self._background: np.ndarray | None = None
         self._canvas: np.ndarray | None = None
         self._image: np.ndarray | None = None
+        self._shifted: np.ndarray | None = None  # the image as int8 levels (see offset)
         self._drawn: list[tuple[Hashable, Roi]] = []
 
     def frame(
@@ -56,17 +58,25 @@ class FrameCache:
             for sprite in sprites:
                 sprite.draw(self._canvas)
             self._image = self.model.lens(self._canvas)
+            self._shifted = offset(self._image)
         else:
             self._update(sprites)
         self._drawn = [(s.key, s.roi) for s in sprites]
         return self._image
+
+    @property
+    def shifted(self) -> np.ndarray:
+        """The last frame as :func:`sim.camera_sensor.offset` gives it, kept with the frame
+        (for :meth:`sim.camera_sensor.NoisePool.add_offset`); do not modify it."""
+        assert self._shifted is not None, "no frame yet"
+        return self._shifted
 
     def _update(self, sprites: Sequence[Sprite]) -> None:
         changed = _changed(self._drawn, sprites)
         if not changed:
             return
         assert self._background is not None and self._canvas is not None
-        assert self._image is not None
+        assert self._image is not None and self._shifted is not None
         region = _grow(_union(changed), [s.roi for s in sprites])
         x0, y0, x1, y1 = region
         self._canvas[y0:y1, x0:x1] = self._background[y0:y1, x0:x1]
@@ -77,6 +87,8 @@ class FrameCache:
             window = self.model.image_window(roi)
             if window is not None:
                 self.model.lens_window(self._canvas, self._image, window)
+                x0, y0, x1, y1 = window
+                offset(self._image[y0:y1, x0:x1], out=self._shifted[y0:y1, x0:x1])
 
 
 def _changed(drawn: list[tuple[Hashable, Roi]], sprites: Sequence[Sprite]) -> list[Roi]:

@@ -3,7 +3,7 @@
 Two ways to the same statistics. :func:`fresh_noise` draws every sample anew for every frame
 (OpenCV's generator, seeded by the frame number); :class:`NoisePool` draws two frames' worth
 of samples once and gives each frame a window of them at a seeded random offset, so a frame
-costs two saturating adds instead of a million fresh Gaussian samples. Within a frame the
+costs one saturating add instead of a million fresh Gaussian samples. Within a frame the
 noise is i.i.d. Gaussian either way; pooled frames reuse samples at other pixels.
 """
 
@@ -50,23 +50,35 @@ class NoisePool:
         n = height_px * width_px * POOL_FRAMES
         rng = np.random.default_rng([seed, 3])
         noise = np.rint(rng.standard_normal(n, dtype=np.float32) * self.sigma)
-        noise = np.clip(noise, -255, 255).astype(np.int16)
-        # (n, 3): the same sample in B, G and R; split by sign for two saturating uint8 adds
-        self._up = np.repeat(np.clip(noise, 0, 255).astype(np.uint8)[:, None], 3, axis=1)
-        self._down = np.repeat(np.clip(-noise, 0, 255).astype(np.uint8)[:, None], 3, axis=1)
+        # (n, 3) int8: the same sample in B, G and R (beyond 127 levels only at sigma > 25)
+        self._noise = np.repeat(np.clip(noise, -127, 127).astype(np.int8)[:, None], 3, axis=1)
 
     def add(self, image: np.ndarray, n: int) -> np.ndarray:
         """A new image: ``image`` (h, w, 3) uint8 with frame n's noise, saturated to 0..255."""
-        h, w = self.shape
         if self.sigma <= 0:
             return image.copy()
+        return self.add_offset(offset(image), n)
+
+    def add_offset(self, shifted: np.ndarray, n: int) -> np.ndarray:
+        """The same from the image as :func:`offset` gives it (kept so by the caller, as the
+        camera's frame cache does): one saturating signed add and a flip of the top bit,
+        instead of two passes with the noise split by sign."""
+        h, w = self.shape
+        if self.sigma <= 0:
+            return offset(shifted).view(np.uint8)
         span = h * w
-        start = _mix(self.seed, n) % (len(self._up) - span)
-        up = self._up[start : start + span].reshape(h, w, 3)
-        down = self._down[start : start + span].reshape(h, w, 3)
-        out = cv2.add(image, up)
-        cv2.subtract(out, down, dst=out)
-        return out
+        start = _mix(self.seed, n) % (len(self._noise) - span)
+        out = cv2.add(shifted, self._noise[start : start + span].reshape(h, w, 3))
+        return offset(out, out=out).view(np.uint8)
+
+
+def offset(image: np.ndarray, *, out: np.ndarray | None = None) -> np.ndarray:
+    """uint8 levels as int8 ones 128 lower (and back, as uint8): the top bit flipped, so that
+    int8 saturation is uint8 saturation. Into ``out`` when given (it may be ``image``)."""
+    flipped = np.bitwise_xor(
+        image.view(np.uint8), np.uint8(0x80), out=out.view(np.uint8) if out is not None else None
+    )
+    return flipped.view(np.int8)
 
 
 def _mix(seed: int, n: int) -> int:
