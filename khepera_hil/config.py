@@ -75,7 +75,10 @@ class RecorderConfig:
     path: str | Path | None = None
     spawn: bool = False
     connect: str | None = None
-    flush_every_steps: int = 50
+    flush_every_steps: int = 500
+    """Buffers are pushed every this many steps or ``flush_every_s``, whichever comes first:
+    on the emulator (100-300 steps/s) the second does, so a push costs its ~20 entities' fixed
+    overhead about once a second, not every few dozen steps."""
     flush_every_s: float = 1.0
     path_every_steps: int = 10
     frames: str = "thin"

@@ -74,10 +74,31 @@ class ColumnBuffer:
             stream.send_columns(entity, indexes=indexes, columns=_columns(buf))
 
 
+NUMERIC_FIELDS: dict[str, Any] = {
+    "scalars": np.float64,
+    "origins": np.float32,
+    "vectors": np.float32,
+    "positions": np.float32,
+    "radii": np.float32,
+    "colors": np.uint8,
+}
+"""Columns handed to rerun as one array each: its converters take an array in one go, a list
+of tuples one value at a time (most of what sending a buffer cost). Rerun stores these as
+float32 and RGBA u8 anyway; the scalars stay float64 as rerun keeps them."""
+
+
+def _arrays(values: dict[str, list[Any]]) -> dict[str, Any]:
+    return {
+        k: np.asarray(v, dtype=NUMERIC_FIELDS[k]) if k in NUMERIC_FIELDS else v
+        for k, v in values.items()
+    }
+
+
 def _columns(buf: Columns) -> list[Any]:
     columns: list[Any] = []
+    values = _arrays(buf.values)
     for archetype in buf.archetypes:
-        fields = archetype_fields(archetype, buf.values)
+        fields = archetype_fields(archetype, values)
         if not fields:
             continue
         cols = archetype.columns(**fields)
@@ -87,7 +108,7 @@ def _columns(buf: Columns) -> list[Any]:
     return columns
 
 
-def archetype_fields(archetype: Any, values: dict[str, list[Any]]) -> dict[str, Any]:
+def archetype_fields(archetype: Any, values: dict[str, Any]) -> dict[str, Any]:
     """The buffered columns that belong to ``archetype`` (AnyValues takes the rest)."""
     name = archetype.__name__
     if name == "AnyValues":

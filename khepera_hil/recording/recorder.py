@@ -502,11 +502,16 @@ class Recorder(RunLog):
         self._columns.row(entity, archetypes, self._stamp(), many, **values)
 
     def _log_paths(self) -> None:
-        self._now()
+        """Each changed trajectory as a row, sent with the next push (as one array of points:
+        rerun converts a list of tuples point by point)."""
         for kind in sorted(self._path_dirty):
-            self._stream.log(
+            self._columns.row(
                 f"world/robot/{kind}/path",
-                self._rr.LineStrips2D([self._paths[kind]], colors=[POSE_COLORS[kind]]),
+                (self._rr.LineStrips2D,),
+                self._stamp(),
+                1,
+                strips=[np.asarray(self._paths[kind], dtype=np.float32)],
+                colors=[POSE_COLORS[kind]],
             )
         self._path_dirty.clear()
 
