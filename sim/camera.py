@@ -333,7 +333,7 @@ class SyntheticCamera(FrameSource):
         outline = np.vstack([base, top, card])
         own = _box(outline)
         still = len(poses) == 1 and poses[0] == robot
-        moves = _rigid(poses) @ np.linalg.inv(_rigid([robot])[0])
+        moves = _moves(robot, poses)
         plane = self._on_canvas(moves, self.layout.robot_height_mm)
         if still:
             roi = self._model.canvas_roi(outline)
@@ -500,15 +500,15 @@ def _layout_ids(layout: MarkerLayout) -> list[int]:
     return [layout.robot_id, layout.target_id, *layout.corner_ids]
 
 
-def _rigid(poses: Sequence[Pose]) -> np.ndarray:
-    """The floor homographies (n, 3, 3) that put the robot frame at each pose."""
-    x, y, th = np.array([(p.x_mm, p.y_mm, p.theta_rad) for p in poses]).T
-    c, s = np.cos(th), np.sin(th)
-    out = np.zeros((len(poses), 3, 3))
-    out[:, 0, 0], out[:, 0, 1], out[:, 0, 2] = c, -s, x
-    out[:, 1, 0], out[:, 1, 1], out[:, 1, 2] = s, c, y
-    out[:, 2, 2] = 1.0
-    return out
+def _moves(robot: Pose, poses: Sequence[Pose]) -> np.ndarray:
+    """The floor rigid motions (n, 3, 3) that take the robot at ``robot`` to each pose."""
+    out = []
+    x0, y0, th0 = robot.x_mm, robot.y_mm, robot.theta_rad
+    for p in poses:
+        c, s = math.cos(p.theta_rad - th0), math.sin(p.theta_rad - th0)
+        x, y = p.x_mm, p.y_mm
+        out.append([[c, -s, x - c * x0 + s * y0], [s, c, y - s * x0 - c * y0], [0.0, 0.0, 1.0]])
+    return np.array(out)
 
 
 def _through(hs: np.ndarray, pts: np.ndarray) -> np.ndarray:
@@ -542,8 +542,8 @@ def _blurred(boxed: np.ndarray, own: Roi, roi: Roi, moves: np.ndarray, s: int) -
     to_boxed = translate(s // 2 - (s - 1) / 2, s // 2 - (s - 1) / 2) @ ss_transform(*own[:2], s)
     w, h = roi[2] - roi[0], roi[3] - roi[1]
     acc = np.zeros((h, w, boxed.shape[2]), np.float32)
-    for move in moves:
-        warp = to_boxed @ np.linalg.inv(move) @ translate(roi[0], roi[1])
+    for back in np.linalg.inv(moves):
+        warp = to_boxed @ back @ translate(roi[0], roi[1])
         acc += cv2.warpPerspective(
             boxed,
             warp,
