@@ -486,7 +486,8 @@ class ExtendedKohonenMap:
             raise ValueError(
                 f"tol={tol!r} must be one finite value >= 0 or one per ordered component"
             )
-        return tols / self._out_scale[order]
+        scaled: np.ndarray = tols / self._out_scale[order]
+        return scaled
 
     # ---- quality ---------------------------------------------------------------------------
 
@@ -660,10 +661,12 @@ class ExtendedKohonenMap:
     # ---- helpers ---------------------------------------------------------------------------
 
     def _norm_in(self, x: np.ndarray) -> np.ndarray:
-        return (x - self._in_offset) / self._in_scale
+        normed: np.ndarray = (x - self._in_offset) / self._in_scale
+        return normed
 
     def _norm_out(self, y: np.ndarray) -> np.ndarray:
-        return (y - self._out_offset) / self._out_scale
+        normed: np.ndarray = (y - self._out_offset) / self._out_scale
+        return normed
 
     def _require_fitted(self) -> None:
         if not self.fitted:

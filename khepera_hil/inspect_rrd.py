@@ -469,7 +469,7 @@ def _table(data: RecordingData, s: Series) -> tuple[list[str], list[list[Any]]] 
             return None
         if comp.endswith(_COSMETIC) or comp.endswith(_BLOB_COLUMNS) or comp.endswith("media_type"):
             continue
-        inst = [v if v is not None else [] for v in values]
+        inst: list[Any] = [v if v is not None else [] for v in values]
         if any(len(v) > 1 for v in inst) and comp != "Scalars:scalars":
             return None
         flat = [v[0] if v else None for v in inst]
