@@ -143,6 +143,11 @@ class Frame:
 class FrameSource(ABC):
     """Anything that yields camera frames: a USB/IP camera, a folder, the synthetic camera."""
 
+    @property
+    def fps(self) -> float | None:
+        """Frames a second the source delivers at most, where it has a known rate (else None)."""
+        return None
+
     @abstractmethod
     def read(self) -> Frame:
         """The next frame; raises :class:`FrameDropped` or :class:`CameraError`, never a repeat."""

@@ -85,6 +85,11 @@ class SyntheticCamera(FrameSource):
         self._cards = {mid: card_texture(layout, mid) for mid in _layout_ids(layout)}
         self.configure(config)
 
+    @property
+    def fps(self) -> float:
+        """The configured frame rate."""
+        return self.config.fps
+
     # -- the model ---------------------------------------------------------------------------
 
     def configure(self, config: CameraConfig) -> None:

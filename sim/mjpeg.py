@@ -153,7 +153,7 @@ class _Frames:
 class MjpegServer:
     """An HTTP server thread streaming ``camera`` as MJPEG on ``host:port`` (0 = any free port).
 
-    ``fps`` caps the render rate; None takes the camera's ``config.fps`` (else 15). ``clock``
+    ``fps`` caps the render rate; None takes the camera's own ``fps`` (else 15). ``clock``
     is the camera's clock (the frames' ``t_s``), for the ``X-Frame-Age`` of each part.
     ``max_clients`` connections are served at once; ``client_timeout_s`` bounds a request's
     arrival and each write of a stream."""
@@ -169,8 +169,8 @@ class MjpegServer:
         client_timeout_s: float = TIMEOUT_S,
         max_clients: int = MAX_CLIENTS,
     ) -> None:
-        if fps is None:  # the camera's own rate when it has one (SyntheticCamera.config.fps)
-            fps = float(getattr(getattr(camera, "config", None), "fps", DEFAULT_FPS))
+        if fps is None:
+            fps = camera.fps or DEFAULT_FPS
         if fps <= 0:
             raise ValueError(f"MJPEG fps must be positive, got {fps}")
         if not 1 <= quality <= 100:

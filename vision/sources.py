@@ -203,8 +203,13 @@ class ImageFolderSource(FrameSource):
             raise CameraError(f"no such image file(s): {', '.join(missing[:3])}")
         if fps <= 0:
             raise ValueError(f"fps must be positive, got {fps}")
-        self.fps = fps
+        self._fps = fps
         self._index = 0
+
+    @property
+    def fps(self) -> float:
+        """The rate the frames' time stamps assume."""
+        return self._fps
 
     @classmethod
     def from_folder(cls, folder: str | Path, *, fps: float = 30.0) -> ImageFolderSource:
@@ -223,7 +228,7 @@ class ImageFolderSource(FrameSource):
         image = cv2.imread(str(self.paths[index]), cv2.IMREAD_COLOR)
         if image is None:
             raise FrameDropped(f"cannot read image {self.paths[index]}")
-        return Frame(image=image, t_s=index / self.fps, index=index)
+        return Frame(image=image, t_s=index / self._fps, index=index)
 
     def close(self) -> None:
         self._index = len(self.paths)
