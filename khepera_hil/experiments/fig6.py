@@ -387,7 +387,8 @@ def _unit_job(
         return [job(n, map_) for n in with_map]
 
     if ekm is not None:
-        return [Job(unit.name, given_map, (ekm,), then=drive, priority=math.inf)]
+        given = Job(unit.name, given_map, (ekm,), then=drive, priority=math.inf)
+        return [given, *(job(n, None) for n in mapless)]
 
     def trained(t: TrainedMap) -> list[Job]:
         if progress:
