@@ -91,9 +91,9 @@ def emulated_rig(
         firmware_delay_s=realism.firmware_delay_s,
         clock_pacing=True,
     )
-    with _closing_on_error(emulator.close):
+    with closing_on_error(emulator.close):
         driver = Khepera(emulator.port, clock=clock, quiet_s=0.01)
-        with _closing_on_error(driver.close):
+        with closing_on_error(driver.close):
             driver.connect()
             camera = SyntheticCamera(
                 world, replace(camera_config or CameraConfig(), seed=seed), layout
@@ -145,17 +145,17 @@ def _hardware(config: RobotConfig, recorder: RunLog) -> Rig:
     clock = WallClock()
     intrinsics = Intrinsics.load(config.intrinsics) if config.intrinsics else None
     driver = Khepera(config.port, baudrate=config.baud, clock=clock, pulse_mm=config.pulse_mm)
-    with _closing_on_error(driver.close):
+    with closing_on_error(driver.close):
         driver.connect()
         camera = NoCamera() if config.camera is None else open_source(config.camera, clock=clock)
-        with _closing_on_error(camera.close):
+        with closing_on_error(camera.close):
             layout = marker_layout(config)
             recorder.log_arena(layout.arena_w_mm, layout.arena_h_mm, [], [])
             return Rig(driver, camera, Tracker(layout, intrinsics), clock, recorder=recorder)
 
 
 @contextlib.contextmanager
-def _closing_on_error(close: Callable[[], object]) -> Iterator[None]:
+def closing_on_error(close: Callable[[], object]) -> Iterator[None]:
     """Run ``close`` if the block raises (so a half-built rig leaves nothing open)."""
     try:
         yield

@@ -16,7 +16,7 @@ from dataclasses import replace
 from typing import TYPE_CHECKING
 
 from khepera_hil.clock import WallClock
-from khepera_hil.connect import _closing_on_error
+from khepera_hil.connect import closing_on_error
 from khepera_hil.rig import EmulatedRig
 
 if TYPE_CHECKING:
@@ -50,10 +50,10 @@ def hil_rig(
         layout or MarkerLayout(), arena_w_mm=config.arena_w_mm, arena_h_mm=config.arena_h_mm
     )
     lab = serve_lab(config, time_scale=time_scale, camera_port=0, camera_config=camera_config)
-    with _closing_on_error(lab.close):
+    with closing_on_error(lab.close):
         clock = WallClock(scale=time_scale)
         driver = Khepera(lab.port, baudrate=realism.baud or 9600, clock=clock, stop_on_exit=False)
-        with _closing_on_error(driver.close):
+        with closing_on_error(driver.close):
             driver.connect()
             assert lab.server is not None  # served with a camera port
             camera = HttpCamera(lab.server.frame_url, clock=clock)
