@@ -151,7 +151,7 @@ class Tracker:
         dictionary = aruco_dictionary(self.layout)
         self._detector = cv2.aruco.ArucoDetector(dictionary, _detector_params())
         self._coarse_detector = cv2.aruco.ArucoDetector(dictionary, _coarse_params())
-        self._roi_params = _detector_params()
+        self._roi_params = _robot_params()
         self._roi_detector = cv2.aruco.ArucoDetector(dictionary, self._roi_params)
         self._floor_params = _floor_params()
         self._floor_detector = cv2.aruco.ArucoDetector(dictionary, self._floor_params)
@@ -495,6 +495,15 @@ def _detector_params() -> cv2.aruco.DetectorParameters:
     # bits read from 8 px a cell, not 4: a marker some 20 px across under a tilted lens was
     # missed in every frame at some poses (800x450 camera); it costs no more
     params.perspectiveRemovePixelPerCell = 8
+    return params
+
+
+def _robot_params() -> cv2.aruco.DetectorParameters:
+    """For the region around the robot: adaptive thresholds of 3 and 13 pixels, not also 23,
+    which on the test scenes gave the very same poses (the candidates it adds are dropped as
+    repeats) for a third more of the cost."""
+    params = _detector_params()
+    params.adaptiveThreshWinSizeMax = 13
     return params
 
 
