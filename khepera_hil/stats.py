@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from scipy import stats
@@ -22,6 +23,18 @@ BOOTSTRAP_SEED = 1995
 
 Interval = tuple[float, float]
 NO_INTERVAL: Interval = (math.nan, math.nan)
+
+
+AXIS_STATISTICS: tuple[Callable[..., Any], ...] = (np.median, np.mean)
+"""Statistics taken over every resample at once (numpy's own ``axis``); any other is applied
+resample by resample. Same intervals, bit for bit: a 2000-resample median interval took
+0.3 s one resample at a time (most of a fig6 summary), a few ms at once."""
+
+
+def _along_axis(statistic: Callable[..., Any]) -> Callable[[np.ndarray, int], Any]:
+    if statistic in AXIS_STATISTICS:
+        return lambda x, axis: statistic(x, axis=axis)
+    return lambda x, axis: np.apply_along_axis(statistic, axis, x)
 
 
 def wilson_interval(successes: int, n: int, confidence: float = CONFIDENCE) -> Interval:
@@ -48,7 +61,7 @@ def bootstrap_interval(
         return value, value
     result = stats.bootstrap(
         (data,),
-        lambda x, axis: np.apply_along_axis(statistic, axis, x),
+        _along_axis(statistic),
         vectorized=True,
         n_resamples=RESAMPLES,
         confidence_level=confidence,
