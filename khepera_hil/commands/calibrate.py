@@ -5,7 +5,8 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from typing import Any
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from khepera_hil.commands._argtypes import (
     fraction,
@@ -15,6 +16,9 @@ from khepera_hil.commands._argtypes import (
     seed_value,
 )
 from khepera_hil.commands._options import sheet_path
+
+if TYPE_CHECKING:
+    from vision.charuco import BoardSpec
 
 COVERAGE_HELP = "the fraction of a 6x4 grid of image cells holding a board corner"
 
@@ -102,6 +106,7 @@ def register(subparsers: Any) -> None:
     board.add_argument(
         "--dpi", type=positive_int, default=300, metavar="DPI", help="print resolution (300)"
     )
+    board.add_argument("--json", action="store_true", help="print the file and board as JSON")
     _board_args(board)
     board.set_defaults(func=run_board)
 
@@ -204,12 +209,29 @@ def run_board(args: argparse.Namespace) -> int:
     spec = _spec(args)
     out = write_board_page(args.out, spec, dpi=args.dpi)
     w_mm, h_mm = spec.squares_x * spec.square_mm, spec.squares_y * spec.square_mm
+    if args.json:
+        print(json.dumps(_board_report(out, spec, args.dpi)))
+        return 0
     print(
         f"wrote {out}: {spec.label} ChArUco board ({spec.dictionary}), {w_mm:g} x {h_mm:g} mm "
         f"on A4 at {args.dpi} dpi; print at 100 % and check the scale bar measures 100 mm and "
         f"a square {spec.square_mm:g} mm"
     )
     return 0
+
+
+def _board_report(out: Path, spec: BoardSpec, dpi: int) -> dict[str, Any]:
+    """The board file and the sizes its print must have."""
+    return {
+        "file": str(out),
+        "dpi": dpi,
+        "paper": "A4",
+        "squares": [spec.squares_x, spec.squares_y],
+        "square_mm": spec.square_mm,
+        "marker_mm": spec.marker_mm,
+        "dictionary": spec.dictionary,
+        "scale_bar_mm": 100,
+    }
 
 
 def run_intrinsics(args: argparse.Namespace) -> int:
@@ -309,8 +331,6 @@ def _report(args: argparse.Namespace, result) -> None:
 
 
 def _check_out(path: str) -> None:
-    from pathlib import Path
-
     from vision.calibration import FILE_SUFFIXES, CalibrationError
 
     if Path(path).suffix.lower() not in FILE_SUFFIXES:

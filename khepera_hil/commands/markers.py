@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from khepera_hil.commands._argtypes import ranged
 from khepera_hil.commands._options import (
@@ -15,6 +16,9 @@ from khepera_hil.commands._options import (
     layout_from_args,
     sheet_path,
 )
+
+if TYPE_CHECKING:
+    from vision.markers import MarkerLayout
 
 
 def register(subparsers: Any) -> None:
@@ -38,6 +42,9 @@ def register(subparsers: Any) -> None:
         "--arena", type=arena_spec, default=None, metavar="WxH", help="arena in mm (1000x750)"
     )
     p.add_argument("--dpi", type=dpi_value, default=300, help="print dots per inch (300)")
+    p.add_argument(
+        "--json", action="store_true", help="print the files written and the sizes as JSON"
+    )
     add_lab_arg(p)
     p.set_defaults(func=run, parser=p)
 
@@ -52,11 +59,29 @@ def run(args: argparse.Namespace) -> int:
     apply_lab(args.parser, args, ("layout", "arena"))
     layout = layout_from_args(args)
     written = write_sheet(args.out, layout, dpi=args.dpi)
-    for path in written:
-        print(path)
+    if args.json:
+        print(json.dumps(_report(written, layout, args.dpi)))
+    else:
+        for path in written:
+            print(path)
     print(
         f"printed at {args.dpi} dpi, A4: print at 100 % (no fit-to-page) and check that the "
         "scale bar measures 100 mm",
         file=sys.stderr,
     )
     return 0
+
+
+def _report(written: list[Path], layout: MarkerLayout, dpi: int) -> dict[str, Any]:
+    """What was printed where, at which true sizes (to check against the ruler)."""
+    return {
+        "files": [str(p) for p in written],
+        "dpi": dpi,
+        "paper": "A4",
+        "dictionary": layout.dictionary,
+        "robot_side_mm": layout.robot_side_mm,
+        "target_side_mm": layout.target_side_mm,
+        "corner_side_mm": layout.corner_side_mm,
+        "arena_mm": [layout.arena_w_mm, layout.arena_h_mm],
+        "scale_bar_mm": 100,
+    }

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 from pathlib import Path
 from typing import Any
 
@@ -22,6 +23,7 @@ def register(subparsers: Any) -> None:
         "--out", required=True, type=png_out, help="image to write (.png, in an existing folder)"
     )
     p.add_argument("--title", default=None, help="figure title")
+    p.add_argument("--json", action="store_true", help="print the figure's file and map as JSON")
     p.set_defaults(func=run)
 
 
@@ -43,5 +45,8 @@ def run(args: argparse.Namespace) -> int:
 
     ekm = ExtendedKohonenMap.load(args.model)
     path = plot_map(ekm, args.out, title=args.title)
-    print(f"figure: {path}")
+    if args.json:
+        print(json.dumps({"figure": str(path), "model": args.model, "grid": [ekm.rows, ekm.cols]}))
+    else:
+        print(f"figure: {path}")
     return 0

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 from PIL import Image
@@ -60,6 +62,9 @@ def test_plot_model_command_writes_the_figure(ekm, tmp_path, capsys):
     assert main(["plot-model", str(model), "--out", str(out)]) == 0
     assert Image.open(out).format == "PNG"
     assert str(out) in capsys.readouterr().out
+    assert main(["plot-model", str(model), "--out", str(out), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)  # the whole of stdout
+    assert report == {"figure": str(out), "model": str(model), "grid": [ekm.rows, ekm.cols]}
 
 
 def test_plot_model_command_reports_a_bad_model(tmp_path):

@@ -6,6 +6,7 @@ import argparse
 import io
 import json
 import re
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -150,6 +151,11 @@ def test_markers_command_writes_the_sheet(tmp_path, capsys):
     assert str(out) in printed.out and "100 mm" in printed.err
     png = tmp_path / "sheet.png"
     assert main(["markers", "--out", str(png), "--arena", "800x600", "--dpi", "100"]) == 0
+    capsys.readouterr()
+    assert main(["markers", "--out", str(png), "--dpi", "100", "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)  # nothing but the JSON on stdout
+    assert report["files"][0] == str(png) and all(Path(f).exists() for f in report["files"])
+    assert (report["robot_side_mm"], report["corner_side_mm"], report["dpi"]) == (40, 60, 100)
     labels = [line for m in sheet_markers(MarkerLayout().with_arena("800x600")) for line in m.label]
     assert "60 mm; centre on (800, 600) mm" in labels
 

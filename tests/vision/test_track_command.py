@@ -172,6 +172,11 @@ def test_calibrate_board_writes_a_true_size_print(tmp_path, capsys):
         assert np.abs(page.astype(int) - np.asarray(im, int)).max() <= 16
     _, ids, _, _ = cv2.aruco.CharucoDetector(BoardSpec().board()).detectBoard(page)
     assert len(ids) == 24  # every inner corner of the 7x5 board
+    capsys.readouterr()
+    assert run("calibrate", "board", "--out", str(pdf), "--dpi", "150", "--json") == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["file"] == str(pdf) and report["dpi"] == 150 and report["squares"] == [7, 5]
+    assert (report["square_mm"], report["marker_mm"], report["scale_bar_mm"]) == (30, 22, 100)
 
 
 def test_calibrate_intrinsics_from_a_folder_of_views_then_track_with_them(shots, tmp_path, capsys):
