@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -107,19 +107,20 @@ def plot_fig7(
     for ax in axes:
         for o in outlines:
             if len(o) > 2:
-                ax.fill(o[:, 0], o[:, 1], color="0.6")
+                ax.fill(o[:, 0], o[:, 1], color="saddlebrown")
             else:
                 ax.plot(o[:, 0], o[:, 1], "-", color="0.4", lw=3)
         ax.set_xlim(0, world.arena_w_mm)
         ax.set_ylim(0, world.arena_h_mm)
         ax.set_aspect("equal")
+    _draw_light(axes[0], world)
     lamp = world.lamps[0]
     axes[0].plot(lamp.x_mm, lamp.y_mm, "*", color="gold", ms=16, mec="k")
     for i, p in enumerate(paths):
         xy = np.array([(q.x_mm, q.y_mm) for q in p])
         axes[0].plot(xy[:, 0], xy[:, 1], "-", color=f"C{i % 10}", lw=1)
         axes[0].plot(xy[0, 0], xy[0, 1], "o", color=f"C{i % 10}", ms=4)
-    axes[0].set_title("light following from shadowed starts")
+    axes[0].set_title("light following from shadowed starts (floor light: white = bright)")
     if moving:
         r = np.array([(a.x_mm, a.y_mm) for a, _ in moving])
         lp = np.array([(b.x_mm, b.y_mm) for _, b in moving])
@@ -131,3 +132,21 @@ def plot_fig7(
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+LIGHT_GRID_MM = 5.0
+
+
+def _draw_light(ax: Any, world: WorldConfig) -> None:
+    """The floor's light at t = 0 under the paths, shadows dark, as an ambient sensor sees it."""
+    from sim.world import floor_light
+    from sim.world_sensors import ambient_response
+
+    xs = np.arange(LIGHT_GRID_MM / 2, world.arena_w_mm, LIGHT_GRID_MM)
+    ys = np.arange(LIGHT_GRID_MM / 2, world.arena_h_mm, LIGHT_GRID_MM)
+    gx, gy = np.meshgrid(xs, ys)
+    lamps = floor_light(world, np.column_stack([gx.ravel(), gy.ravel()]))
+    light = ambient_response(world.sensors.ambient_background + lamps)
+    extent = (0.0, world.arena_w_mm, 0.0, world.arena_h_mm)
+    image = light.reshape(gx.shape)
+    ax.imshow(image, origin="lower", extent=extent, cmap="gray", vmin=0, vmax=1, alpha=0.8)

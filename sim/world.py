@@ -478,5 +478,19 @@ class World:
         return (disc > 0) & (-b + root > 1e-6) & (-b - root < d)
 
 
+def floor_light(config: WorldConfig, points_mm: np.ndarray, t_s: float = 0.0) -> np.ndarray:
+    """The lamps' irradiance at floor points ((N, 2) mm) for a sensor facing each lamp, none
+    where an obstacle is in the way: the light and shadows the robot drives through (relative
+    to 1 W at 94 mm, the robot's own body left out)."""
+    scene, points = config.scene(), np.asarray(points_mm, dtype=float).reshape(-1, 2)
+    total = np.zeros(len(points))
+    for lamp in config.lamps:
+        pos = lamp.position_at(t_s)
+        at = np.broadcast_to([pos.x_mm, pos.y_mm], points.shape)
+        d = np.hypot(at[:, 0] - points[:, 0], at[:, 1] - points[:, 1])
+        total += ~scene.blocked(points, at) * lamp_irradiance(lamp.power_w, d)
+    return total
+
+
 def _counts(raw: np.ndarray) -> tuple[int, ...]:
     return tuple(int(v) for v in np.clip(np.round(raw), 0, SENSOR_MAX))

@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 from khepera_hil.clock import SimClock
 from khepera_hil.robot import SENSOR_ANGLES_RAD, Point, Pose
-from sim.world import World
+from sim.world import World, floor_light
 from sim.world_config import Lamp, SensorParams, WorldConfig, load_world
 from sim.world_geometry import Box, Circle, Segment
 
@@ -390,6 +390,15 @@ def test_an_obstacle_between_lamp_and_sensor_casts_a_shadow():
     lit, shaded = lit_world.ambient()[2], shaded_world.ambient()[2]
     assert lit < 200
     assert shaded > 440
+
+
+def test_the_floor_light_is_the_lamps_inverse_square_and_dark_in_an_obstacles_shadow():
+    """What Figure 7 draws under the paths: behind the post from the lamp, no lamp light."""
+    world, _ = _lamp_world(Circle(700, 375, 15), power_w=4.0)
+    behind, beside, near = (550.0, 375.0), (800.0, 225.0), (800.0, 335.0)
+    light = floor_light(world.config, np.array([behind, beside, near]))
+    assert light[0] == 0.0
+    np.testing.assert_allclose(light[1:], [4.0 * (94 / 150) ** 2, 4.0 * (94 / 40) ** 2])
 
 
 def test_the_robot_shades_its_own_back_sensors():
