@@ -112,19 +112,20 @@ def open_loop(size: tuple[int, int], sent: list[list[WheelSpeeds]]) -> float:
 
 
 def best_of_rounds(size: tuple[int, int], ekm: ExtendedKohonenMap):
-    """Closed and open loop alternated ``ROUNDS`` times: the fastest run of each."""
+    """Closed and open loop alternated ``ROUNDS`` times: the fastest run of each in wall time,
+    and the closed-loop run that took the least CPU time (with its stages)."""
     closed, base = [], []
     for _ in range(ROUNDS):
         closed.append(closed_loop(size, ekm))
         base.append(open_loop(size, closed[-1][3]))
-    return min(closed, key=lambda c: c[0]), min(base)
+    return min(closed, key=lambda c: c[0]), min(closed, key=lambda c: c[1]), min(base)
 
 
 def main() -> int:
     ekm = analytic_map()
     ok = True
     for size in ((1280, 720), (640, 360)):
-        (step_s, cpu_s, stages, sent), base_s = best_of_rounds(size, ekm)
+        (step_s, _, _, sent), (_, cpu_s, stages, _), base_s = best_of_rounds(size, ekm)
         rest = cpu_s - sum(stages.values())
         ratio = step_s / base_s
         print(
