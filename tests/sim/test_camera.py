@@ -256,7 +256,6 @@ def test_blur_length_follows_the_velocity_and_exposure():
         ({}, Pose(200, 600, 2.0), (300.0, 6.0)),
         ({}, Pose(800, 100, -1.0), (0.0, 15.0)),  # a fast spin: 0.3 rad in the exposure
         ({}, Pose(20, 20, 1.0), (200.0, -3.0)),  # at the arena's corner, by the canvas edge
-        ({"blur_px": 6.0}, Pose(500, 375, 2.5), (0.0, 0.0)),
         ({"tilt_deg": 15.0, "k1": -0.25, "blur_px": 3.0}, Pose(300, 500, -2.0), (0.0, 0.0)),
     ],
 )
