@@ -13,6 +13,8 @@ import copy
 import json
 import math
 import time
+from collections.abc import Callable
+from concurrent.futures import Executor
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -330,17 +332,22 @@ def run_fig6(
         slots = None if sw.dask is not None else workers
         total = len(plan) * len(named) * c.pairs
         done = run_jobs(ex, jobs, total, trial_progress(trials), slots=slots)
-    runs = {(u.name, n): done[(u.name, n)] for u in plan for n in named}
-    rows = [r.trial(u, n, i) for u in plan for n in named for i, r in enumerate(runs[u.name, n])]
-    write_rows(out / TRIALS_FILE, rows)
-    if ekm is not None:
-        models = {u.name: model_info or {} for u in plan}
-    else:
-        models = {u.name: keep_map(done[u.name], u.directory(out)) for u in plan}
-    result = _result(rows, sw, list(todo), list(todo_base), models, c)
-    result.wall_s = round(time.perf_counter() - t0, 1)
-    (out / "fig6.json").write_text(json.dumps(result.to_dict(), indent=2))
-    _draw(out, result, rows, {n: runs[plan[0].name, n] for n in named}, plan[0], named)
+        runs = {(u.name, n): done[(u.name, n)] for u in plan for n in named}
+        rows = [
+            r.trial(u, n, i) for u in plan for n in named for i, r in enumerate(runs[u.name, n])
+        ]
+        write_rows(out / TRIALS_FILE, rows)
+        if ekm is not None:
+            models = {u.name: model_info or {} for u in plan}
+        else:
+            models = {u.name: keep_map(done[u.name], u.directory(out)) for u in plan}
+        result = _result(rows, sw, list(todo), list(todo_base), models, c)
+        result.wall_s = round(time.perf_counter() - t0, 1)
+        (out / "fig6.json").write_text(json.dumps(result.to_dict(), indent=2))
+        first = {n: runs[plan[0].name, n] for n in named}
+        # the local workers draw the figures side by side (a Dask cluster's may not share
+        # this file system: drawn here)
+        _draw(out, result, rows, first, plan[0], named, ex if sw.dask is None else None)
     return result
 
 
@@ -418,9 +425,11 @@ def _draw(
     first: dict[str, list[Run]],
     unit: Unit,
     named: dict[str, Condition],
+    pool: Executor | None = None,
 ) -> None:
     """fig6.png (typical pairs of the first unit), the success and error figures, and for a
-    --vary sweep its learning curve."""
+    --vary sweep its learning curve; on ``pool``'s workers at once if given (each figure is
+    a few seconds of matplotlib layout at the end of the run), else here one by one."""
     from khepera_hil.plots import plot_fig6
     from khepera_hil.sweep import VARIABLES
     from khepera_hil.sweep_plots import plot_error_vs_distance, plot_learning_curve, plot_success
@@ -429,24 +438,32 @@ def _draw(
     arena = (world.arena_w_mm, world.arena_h_mm)
     n = len(result.seeds)
     scope = f"{n} seed{'s' * (n > 1)} x {result.settings.pairs} pairs"
+    Figure = tuple[Callable[..., Path], tuple[Any, ...], dict[str, Any]]
     if result.vary is not None:
         v = result.vary
         stats = {**v.by_value[unit.value].conditions, **v.by_value[unit.value].baselines}
-        plot_fig6(first, stats, out / "fig6.png", seed=unit.seed, arena_mm=arena)
-        plot_learning_curve(
-            v.by_value,
-            v.name,
-            VARIABLES[v.name].meaning,
-            out / f"fig6_vary_{v.name}.png",
-            title=f"success against {v.name} ({scope} per value)",
-        )
+        curve = (v.by_value, v.name, VARIABLES[v.name].meaning, out / f"fig6_vary_{v.name}.png")
+        title = f"success against {v.name} ({scope} per value)"
+        rest: list[Figure] = [(plot_learning_curve, curve, {"title": title})]
+    else:
+        stats = {**result.conditions, **result.baselines}
+        error = (trials, out / "fig6_error.png", list(named))
+        success = (stats, out / "fig6_success.png")
+        rest = [
+            (plot_error_vs_distance, error, {"title": f"final error ({scope})"}),
+            (plot_success, success, {"title": f"Figure 6 success ({scope})"}),
+        ]
+    typical = (first, stats, out / "fig6.png")
+    figures: list[Figure] = [
+        (plot_fig6, typical, {"seed": unit.seed, "arena_mm": arena}),
+        *rest,
+    ]
+    if pool is None:
+        for fn, args, kwargs in figures:
+            fn(*args, **kwargs)
         return
-    stats = {**result.conditions, **result.baselines}
-    plot_fig6(first, stats, out / "fig6.png", seed=unit.seed, arena_mm=arena)
-    plot_success(stats, out / "fig6_success.png", title=f"Figure 6 success ({scope})")
-    plot_error_vs_distance(
-        trials, out / "fig6_error.png", list(named), title=f"final error ({scope})"
-    )
+    for future in [pool.submit(fn, *args, **kwargs) for fn, args, kwargs in figures]:
+        future.result()
 
 
 def _result(
