@@ -6,9 +6,22 @@ collection that takes minutes on a robot runs in seconds, deterministically.
 
 from __future__ import annotations
 
+import sys
 import threading
 import time
 from abc import ABC, abstractmethod
+
+REALTIME_SWITCH_S = 0.0002
+"""How long another thread may keep the interpreter from one that woke on the wall clock."""
+
+
+def prefer_latency() -> None:
+    """Let a thread that wakes on time (a timed stop, a byte arriving on the emulator's line)
+    take the interpreter within :data:`REALTIME_SWITCH_S` from this process's busy threads (a
+    camera stream's reader, a renderer): by default another thread may keep it 5 ms, which
+    on the real-time path is milliseconds of the robot's run time. For processes that drive
+    or serve a robot in real time."""
+    sys.setswitchinterval(min(sys.getswitchinterval(), REALTIME_SWITCH_S))
 
 
 class Clock(ABC):
@@ -43,6 +56,10 @@ class WallClock(Clock):
     def sleep(self, dt_s: float) -> None:
         if dt_s > 0:
             time.sleep(dt_s / self.scale)
+
+    def at_monotonic(self, t_s: float) -> float:
+        """This clock's reading at the ``time.monotonic`` instant ``t_s``."""
+        return (t_s - self._t0) * self.scale
 
 
 class SimClock(Clock):

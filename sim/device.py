@@ -12,8 +12,10 @@ the device answers ``z,Protocol error``, as the ROM does for an absent extension
 
 from __future__ import annotations
 
+import contextlib
 import threading
 from collections.abc import Callable, Mapping
+from contextlib import AbstractContextManager
 from typing import Protocol
 
 from drivers.protocol import (
@@ -59,6 +61,7 @@ class WorldLike(Protocol):
     def proximity(self) -> tuple[int, ...]: ...
     def ambient(self) -> tuple[int, ...]: ...
     def analog(self, channel: int) -> int: ...
+    def at(self, t_s: float) -> AbstractContextManager[None]: ...
 
 
 class KheperaDevice:
@@ -111,6 +114,11 @@ class KheperaDevice:
         """Frame host bytes into command lines (``None`` for an over-long line), keeping state."""
         with self._lock:
             return self._assembler.feed(data)
+
+    def at(self, t_s: float | None) -> AbstractContextManager[None]:
+        """Commands handled inside act at world time ``t_s`` (None: now): when their last
+        byte arrived, however late the emulator's thread got to them."""
+        return contextlib.nullcontext() if t_s is None else self.world.at(t_s)
 
     def handle_line(self, line: bytes | None) -> bytes:
         """Answer one command line (terminator stripped; ``None`` = over-long): reply bytes."""

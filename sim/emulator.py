@@ -15,6 +15,7 @@ from collections.abc import Mapping
 from types import TracebackType
 from typing import TYPE_CHECKING
 
+from khepera_hil.clock import WallClock
 from sim import urlhandler
 from sim.device import KheperaDevice, Turret
 from sim.faults import FaultConfig, FaultInjector
@@ -66,7 +67,13 @@ class Emulator:
         self._pty: PtyTransport | None = None
         self._name: str | None = None
         if transport == "pty":
-            self._pty = PtyTransport(self.link, baud=wall_baud, robot_baud=robot_baud)
+            clock = self.world.clock
+            self._pty = PtyTransport(
+                self.link,
+                baud=wall_baud,
+                robot_baud=robot_baud,
+                clock=clock if isinstance(clock, WallClock) else None,
+            )
             self.device.on_serial = self._set_baud
             self.port = self._pty.path
         else:

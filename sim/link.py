@@ -42,20 +42,22 @@ class DeviceLink:
 
         self._char_s = char_time_s(sim_baud) if sim_clock is not None else 0.0
 
-    def receive(self, data: bytes) -> list[Chunk]:
-        """Every reply chunk the bytes ``data`` complete, delays relative to now."""
+    def receive(self, data: bytes, at_s: float | None = None) -> list[Chunk]:
+        """Every reply chunk the bytes ``data`` complete, delays relative to now; ``at_s``
+        is the world time the last byte arrived (None: now), when their commands act."""
         chunks: list[Chunk] = []
         wire = self.sim_clock
         delay = 0.0 if wire is not None else self.firmware_delay_s
         if wire is not None:  # the command arrives, then the firmware thinks
             wire.sleep(len(data) * self._char_s + self.firmware_delay_s)
         for line in self.device.split_lines(data):
-            if self.faults.reset_now():
-                reply = self.device.restart()
-                log.info("host %r -> robot resets (injected fault)", line)
-            else:
-                reply = self.device.handle_line(line)
-                log.info("host %r -> robot %r", line, reply)
+            with self.device.at(at_s):
+                if self.faults.reset_now():
+                    reply = self.device.restart()
+                    log.info("host %r -> robot resets (injected fault)", line)
+                else:
+                    reply = self.device.handle_line(line)
+                    log.info("host %r -> robot %r", line, reply)
             chunks += [Chunk(c.data, c.delay_s + delay) for c in self.faults.shape(reply)]
         if wire is not None:  # the reply's bytes on the wire
             wire.sleep(sum(len(c.data) for c in chunks) * self._char_s)

@@ -9,6 +9,10 @@ With ``robot_baud`` set (the robot's running mode), the transport reads the line
 host gave the pty (termios, shared by both ends) on every chunk: a host at another rate gets
 garbage back and the robot hears no command, as on a real serial line at the wrong speed.
 
+With ``clock`` (the world's wall clock), each command acts at the world time its last byte
+arrived (the read time plus its wire time), not when this thread got round to it: the robot's
+motion does not depend on how the emulator's threads were scheduled.
+
 The robot's bytes form one first-in first-out queue, as on a wire: a chunk due later (a ``late``
 or ``split`` fault) holds back every chunk behind it, and nothing overtakes it.
 """
@@ -26,6 +30,7 @@ import time
 import tty
 
 from drivers.protocol import char_time_s
+from khepera_hil.clock import WallClock
 from sim.link import DeviceLink
 
 _POLL_S = 0.05
@@ -43,7 +48,12 @@ class PtyTransport:
     """Serves a :class:`DeviceLink` on a new pty from two threads (receive, send)."""
 
     def __init__(
-        self, link: DeviceLink, *, baud: int | None = None, robot_baud: int | None = None
+        self,
+        link: DeviceLink,
+        *,
+        baud: int | None = None,
+        robot_baud: int | None = None,
+        clock: WallClock | None = None,
     ) -> None:
         for rate in (baud, robot_baud):
             if rate is not None and rate <= 0:
@@ -52,6 +62,8 @@ class PtyTransport:
         self.baud = baud
         self.robot_baud = robot_baud
         """The robot's running-mode rate; None: the robot understands a host at any rate."""
+        self.clock = clock
+        """The world's clock: commands act at their arrival on it (None: when handled)."""
         self._master, self._slave = os.openpty()
         tty.setraw(self._master)
         tty.setraw(self._slave)
@@ -124,8 +136,19 @@ class PtyTransport:
         for i, b in enumerate(data):
             self._in_free = max(t_read, self._in_free) + ct
             if b in _LINE_END:
-                _sleep_until(self._in_free)
-                self._schedule(self.link.receive(data[start : i + 1]), self._in_free)
+                due = self._in_free
+                _sleep_until(due)
+                t_handled = time.monotonic()
+                at_s = None if self.clock is None else self.clock.at_monotonic(due)
+                self._schedule(self.link.receive(data[start : i + 1], at_s), due)
+                if log.isEnabledFor(logging.DEBUG):
+                    log.debug(
+                        "line %r read %.6f due %.6f handled %.6f",
+                        data[start : i + 1],
+                        t_read,
+                        due,
+                        t_handled,
+                    )
                 start = i + 1
         if start < len(data):
             self._schedule(self.link.receive(data[start:]), time.monotonic())

@@ -2,16 +2,20 @@
 
 The world integrates lazily: every public call first brings it exactly up to ``clock.now()``
 (constant wheel speeds move the robot along an exact arc), so no physics thread is needed and a
-:class:`~khepera_hil.clock.SimClock` makes runs fast and deterministic. Motion is split into
-small sub-steps only near a wall or obstacle, where the body disc is pushed back out (the wheels
-slip, the encoders keep counting). Speeds and positions are in Khepera units, as the device
-hands them over from the serial protocol.
+:class:`~khepera_hil.clock.SimClock` makes runs fast and deterministic. A command the robot
+received a moment ago acts at the time it was received (:meth:`World.at`), however late the
+emulator's thread got to it, so a wall-clock emulator's scheduling does not move the robot.
+Motion is split into small sub-steps only near a wall or obstacle, where the body disc is pushed
+back out (the wheels slip, the encoders keep counting). Speeds and positions are in Khepera
+units, as the device hands them over from the serial protocol.
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
 import threading
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -104,6 +108,35 @@ class World:
         self._in_contact = False
         self._through = 1.0  # share of the commanded forward motion the last contact step allowed
         self._cache: dict[str, tuple[int, tuple[int, ...]]] = {}
+        self._at: tuple[int, float] | None = None  # (thread, world time) of the command at hand
+        self.late_commands = 0
+        """Commands that took effect later than :meth:`at` asked: the world had been brought
+        past their time already (by a camera frame rendered in between)."""
+        self.late_s = 0.0
+        """How much later, in all (world seconds)."""
+
+    @contextlib.contextmanager
+    def at(self, t_s: float) -> Iterator[None]:
+        """What this thread does inside acts at world time ``t_s`` (at most now): the robot's
+        firmware handles a command when its last byte arrives, and the emulator's thread may get
+        there a few milliseconds later. Other threads wait for the block."""
+        with self._lock:
+            if self._t > t_s:  # a frame was rendered after t_s: the command acts now
+                self.late_commands += 1
+                self.late_s += self._t - t_s
+            self._at = (threading.get_ident(), t_s)
+            try:
+                yield
+            finally:
+                self._at = None
+
+    def _now(self) -> float:
+        """World time for this thread's calls: the command's time inside :meth:`at`."""
+        now = self.clock.now()
+        at = self._at
+        if at is None or at[0] != threading.get_ident():
+            return now
+        return min(at[1], now)
 
     # ---- ground truth ------------------------------------------------------------------------
 
@@ -175,7 +208,7 @@ class World:
 
     def lamp_positions(self) -> list[Point]:
         """Where each lamp is now."""
-        now = self.clock.now()
+        now = self._now()
         return [lamp.position_at(now) for lamp in self.config.lamps]
 
     def obstacle_outlines(self) -> list[np.ndarray]:
@@ -285,7 +318,7 @@ class World:
         """A/D channel 0..5 (``I``): 0 the battery through its divider, the others idle inputs."""
         if not 0 <= channel < _ANALOG_CHANNELS:
             raise ValueError(f"A/D channel must be 0..{_ANALOG_CHANNELS - 1}, got {channel}")
-        now = self.clock.now()
+        now = self._now()
         tick = self._tick(now)
         volts = self.config.sensors.battery_v - _BATTERY_DRAIN_V_S * now if channel == 0 else 0.05
         noise = np.random.default_rng([self.config.seed, 5, tick, channel]).normal(0.0, 0.7)
@@ -294,7 +327,7 @@ class World:
     # ---- integration -------------------------------------------------------------------------
 
     def _sync(self) -> None:
-        self._integrate_to(self.clock.now())
+        self._integrate_to(self._now())
 
     def _integrate_to(self, t: float) -> None:
         while self._t < t:
@@ -416,7 +449,7 @@ class World:
 
     def _sensor(self, kind: str, compute: Any) -> tuple[int, ...]:
         with self._lock:
-            tick = self._tick(self.clock.now())
+            tick = self._tick(self._now())
             cached = self._cache.get(kind)
             if cached is None or cached[0] != tick:
                 self._integrate_to(tick * self.config.sensors.refresh_s)

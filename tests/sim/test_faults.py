@@ -235,7 +235,9 @@ def _fifo_stream(emu: Emulator, port) -> bytes:
     fault-free ``B``: its reply must come out last, after everything queued before it."""
     handled = []
     receive_line = emu.link.receive
-    emu.link.receive = lambda data: handled.extend(data.splitlines()) or receive_line(data)
+    emu.link.receive = lambda data, at_s=None: (
+        handled.extend(data.splitlines()) or receive_line(data, at_s)
+    )
     port.write(b"".join(b"G,%d,%d\nH\n" % (k, k) for k in range(1, BURST + 1)))
     deadline = time.monotonic() + 10.0
     while len(handled) < 2 * BURST and time.monotonic() < deadline:

@@ -9,7 +9,7 @@ import pytest
 import serial
 
 from drivers.protocol import COMMANDS, char_time_s, decode_reply
-from khepera_hil.clock import SimClock
+from khepera_hil.clock import SimClock, WallClock
 from sim.device import KheperaDevice
 from sim.link import DeviceLink
 from sim.pty import PtyTransport
@@ -120,10 +120,10 @@ def test_input_is_accepted_no_faster_than_the_baud_rate(device):
     seen: list[float] = []
     receive = link.receive
 
-    def stamped(data: bytes):
+    def stamped(data: bytes, at_s: float | None = None):
         if data.endswith(b"\n"):  # a whole line, not a partial read's tail
             seen.append(time.monotonic())
-        return receive(data)
+        return receive(data, at_s)
 
     link.receive = stamped
     transport = PtyTransport(link, baud=9600)
@@ -145,6 +145,25 @@ def test_input_is_accepted_no_faster_than_the_baud_rate(device):
                     break
             else:
                 pytest.fail(f"a 96-character burst took {elapsed:.3f} s in each of {TRIES} tries")
+    finally:
+        transport.close()
+
+
+def test_a_command_acts_when_its_last_byte_arrived_not_when_the_thread_got_to_it():
+    clock = WallClock(scale=1000.0)  # a millisecond of wall time is a second of world time
+    world = World(load_world(), clock)
+    transport = PtyTransport(DeviceLink(KheperaDevice(world)), baud=115200, clock=clock)
+    try:
+        t_read = time.monotonic()
+        while time.monotonic() < t_read + 0.002:  # the thread is 2 ms (2 s of world) late
+            pass
+        transport._accept(b"D,20,20\n", t_read)
+        arrived = clock.at_monotonic(t_read + 8 * char_time_s(115200))  # before the 2 ms
+        before = clock.now()
+        left, _ = world.counters()
+        after = clock.now()
+        assert 2000 * (before - arrived) <= left <= 2000 * (after - arrived)  # 20 x 100 pulses/s
+        assert world.late_commands == 0
     finally:
         transport.close()
 

@@ -64,6 +64,45 @@ def test_straight_line_is_exact_and_encoders_count_pulses():
     assert world.measured_speed() == (20, 20)
 
 
+def test_a_command_acts_at_the_time_it_arrived_however_late_it_is_handled():
+    world, clock = make()
+    clock.sleep(1.0)
+    with world.at(0.25):  # received at 0.25 s, handled at 1.0 s
+        world.set_speed(20, 20)
+        assert world.counters() == (0, 0)  # what the robot read then
+    clock.sleep(0.5)
+    with world.at(1.0):
+        world.set_speed(0, 0)
+    assert_pose(world.pose(), Pose(500 + 20 * 8 * 0.75, 375, 0))
+    assert world.counters() == (1500, 1500)
+    assert world.late_commands == 0
+
+
+def test_a_command_after_a_frame_showed_the_world_later_acts_when_handled():
+    world, clock = make()
+    clock.sleep(1.0)
+    world.pose()  # a camera frame brought the world to 1.0 s: it cannot go back
+    with world.at(0.75):
+        world.set_speed(20, 20)
+    clock.sleep(0.5)
+    assert_pose(world.pose(), Pose(500 + 20 * 8 * 0.5, 375, 0))
+    assert (world.late_commands, world.late_s) == (1, pytest.approx(0.25))
+
+
+def test_other_threads_keep_the_time_now_during_a_timed_command():
+    world, clock = make()
+    clock.sleep(1.0)
+    seen = []
+    with world.at(0.5):
+        other = threading.Thread(target=lambda: seen.append(world.pose()))
+        other.start()
+        other.join(0.05)
+        assert other.is_alive()  # it waits for the command to be done
+        world.set_speed(20, 20)
+    other.join()
+    assert_pose(seen[0], Pose(500 + 20 * 8 * 0.5, 375, 0))
+
+
 def test_arc_matches_the_exact_formula_however_time_is_sliced():
     world, clock = make()
     start = Pose(500, 375, 0.3)
