@@ -4,10 +4,10 @@ The Khepera protocol has no sequence numbers, and a reply does not say which com
 Over a line that keeps bytes in order (every serial line does), this is what proves it:
 
 - **check command**: every command goes out together with a read-only *check* command of another
-  letter (``E``, ``I,0`` or ``B``), alternating between two of them. A reply counts only when
-  the very next line answers the check, and nothing follows it. A late or duplicated reply of an
-  earlier command cannot pass: it is followed by the command's own reply, not by the check's,
-  and a stray check reply carries the other check's letter.
+  letter (``E``, ``I,0`` or ``B``; ``E`` or ``B`` for ``D``), alternating between two of them.
+  A reply counts only when the very next line answers the check, and nothing follows it. A late
+  or duplicated reply of an earlier command cannot pass: it is followed by the command's own
+  reply, not by the check's, and a stray check reply carries the other check's letter.
 - **resync probe**: after any failure, the line is drained until it has been quiet for a whole
   reply time (so anything still on its way has come), then two probes of different letters are
   sent; their replies, in order, must be the last lines received. Everything before them is
@@ -41,6 +41,11 @@ from drivers.line import LineReader, OverlongLine
 
 CHECK_LETTERS = ("E", "I", "B")
 """Read-only commands that can check a reply; a command is checked by two not of its letter."""
+SPEED_CHECKS = ("E", "B")
+"""A speed command's (``D``) checks, as long as each other (2 characters with the terminator):
+the stop goes out behind its check, so it reaches the robot a fixed time after it is sent
+whichever check it carries, and a timed move's run time does not depend on the alternation
+(behind ``I,0`` it would come 2.3 ms later every other time at 9600 baud)."""
 PROBE_LETTERS = ("B", "E")
 """The resync probe: two different read-only commands, sent in alternating order."""
 _REPLY_SHAPE = re.compile(r"^[a-z](,|$)")
@@ -150,7 +155,7 @@ class Exchange:
         return values, text
 
     def _next_check(self, letter: str) -> str:
-        pair = [c for c in CHECK_LETTERS if c != letter][:2]
+        pair = SPEED_CHECKS if letter == "D" else [c for c in CHECK_LETTERS if c != letter][:2]
         self._checks += 1
         return pair[self._checks % 2]
 

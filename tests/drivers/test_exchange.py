@@ -36,7 +36,21 @@ def test_a_stop_goes_out_last_with_its_check_before_it():
     port = ScriptedPort(CannedRobot())
     k = Khepera(port, **FAST, stop_on_exit=False)
     k.stop()
-    assert [line.decode() for line in port.lines] in (["E", "D,0,0"], ["I,0", "D,0,0"])
+    assert [line.decode() for line in port.lines] in (["E", "D,0,0"], ["B", "D,0,0"])
+
+
+def test_a_move_and_its_stop_reach_the_robot_a_fixed_time_after_they_are_sent():
+    port = ScriptedPort(CannedRobot())
+    k = Khepera(port, **FAST, stop_on_exit=False)
+    k.set_speed(3, 4)
+    k.stop()
+    k.stop()
+    k.set_speed(3, 4)  # each with both checks of the alternation
+    lines = port.lines
+    assert [lines[i] for i in (0, 3, 5, 6)] == [b"D,3,4", b"D,0,0", b"D,0,0", b"D,3,4"]
+    move_checks, stop_checks = [lines[1], lines[7]], [lines[2], lines[4]]
+    assert move_checks[0] != move_checks[1] and stop_checks[0] != stop_checks[1]
+    assert len({len(c) for c in move_checks + stop_checks}) == 1
 
 
 def _tagged(k: Khepera, robot: HostileDevice, rng: random.Random) -> tuple[bool, bool]:
