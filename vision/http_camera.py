@@ -105,6 +105,7 @@ class HttpCamera(FrameSource):
     def _snapshot(self) -> _Part:
         try:
             with self._open() as r:
+                arrived = self.clock.now()  # the age is as the head left: not after the body
                 jpeg = r.read()
                 age = _age(r.headers)
         except CameraError as e:
@@ -115,7 +116,7 @@ class HttpCamera(FrameSource):
         self._failures = 0
         index = self._count
         self._count += 1
-        return _Part(jpeg, self.clock.now() - age, index)
+        return _Part(jpeg, arrived - age, index)
 
     # -- stream -----------------------------------------------------------------------------
 
@@ -142,13 +143,14 @@ class HttpCamera(FrameSource):
         try:
             while not self._stop.is_set():
                 headers = _part_headers(response)
+                arrived = self.clock.now()  # the age is as the head left: not after the body
                 length = int(headers.get("content-length", "-1"))
                 if length < 0:
                     raise CameraError("a part without Content-Length")
                 jpeg = response.read(length)
                 if len(jpeg) < length:
                     raise CameraError("the stream was cut mid-frame")
-                exposed = self.clock.now() - float(headers.get(AGE_HEADER.lower(), "0"))
+                exposed = arrived - float(headers.get(AGE_HEADER.lower(), "0"))
                 with self._cond:
                     self._newest = _Part(jpeg, exposed, self._count)
                     self._count += 1
