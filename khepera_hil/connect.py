@@ -12,7 +12,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import replace
 from typing import TYPE_CHECKING
 
-from khepera_hil.clock import SimClock, WallClock
+from khepera_hil.clock import SimClock, WallClock, prefer_latency
 from khepera_hil.config import RobotConfig
 from khepera_hil.rig import EmulatedRig, Rig
 from khepera_hil.robot import NULL_LOG, RunLog
@@ -142,6 +142,7 @@ def _hardware(config: RobotConfig, recorder: RunLog) -> Rig:
     from vision.tracker import Tracker
 
     assert config.port is not None  # RobotConfig checks it
+    prefer_latency()
     clock = WallClock()
     intrinsics = Intrinsics.load(config.intrinsics) if config.intrinsics else None
     driver = Khepera(config.port, baudrate=config.baud, clock=clock, pulse_mm=config.pulse_mm)

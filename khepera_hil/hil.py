@@ -15,7 +15,7 @@ from __future__ import annotations
 from dataclasses import replace
 from typing import TYPE_CHECKING
 
-from khepera_hil.clock import WallClock
+from khepera_hil.clock import WallClock, prefer_latency
 from khepera_hil.connect import closing_on_error
 from khepera_hil.rig import EmulatedRig
 
@@ -45,6 +45,7 @@ def hil_rig(
     from vision.markers import MarkerLayout
     from vision.tracker import Tracker
 
+    prefer_latency()
     config = replace(world_config, seed=seed, realism=realism)
     layout = replace(
         layout or MarkerLayout(), arena_w_mm=config.arena_w_mm, arena_h_mm=config.arena_h_mm

@@ -9,6 +9,8 @@ world-time behaviour at any time scale, if its own clock runs at that scale.
 
 from __future__ import annotations
 
+import logging
+import time
 from dataclasses import dataclass, replace
 
 from khepera_hil.clock import WallClock
@@ -26,6 +28,7 @@ from vision.markers import MarkerLayout
 DEFAULT_JPEG_QUALITY = 90
 ROBOT_BAUD = 9600
 """An emulated robot is in mode 1, as a Khepera is after power-on with the factory jumpers."""
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -69,7 +72,10 @@ def serve_lab(
 
     ``baud`` and ``firmware_delay_s`` override the realism's (world seconds, like it)."""
     realism = config.realism
-    world = World(config, WallClock(scale=time_scale))
+    clock = WallClock(scale=time_scale)
+    world = World(config, clock)
+    now = time.monotonic()
+    log.debug("world time %.6f at monotonic %.6f", clock.at_monotonic(now), now)
     pace = baud if baud is not None else realism.baud
     delay = realism.firmware_delay_s if firmware_delay_s is None else firmware_delay_s
     emulator = Emulator(

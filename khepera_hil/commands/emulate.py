@@ -109,9 +109,11 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from khepera_hil.clock import prefer_latency
     from sim.served import serve_lab
 
     faults, config = _checked(args)
+    prefer_latency()
     stop = _stop_on_signals()
     with serve_lab(
         config,
