@@ -6,10 +6,13 @@ collection that takes minutes on a robot runs in seconds, deterministically.
 
 from __future__ import annotations
 
+import contextlib
+import os
 import sys
 import threading
 import time
 from abc import ABC, abstractmethod
+from collections.abc import Iterator
 
 REALTIME_SWITCH_S = 0.0002
 """How long another thread may keep the interpreter from one that woke on the wall clock."""
@@ -24,6 +27,32 @@ def prefer_latency() -> None:
     sys.setswitchinterval(min(sys.getswitchinterval(), REALTIME_SWITCH_S))
 
 
+def ask_realtime() -> tuple[int, os.sched_param] | None:
+    """Put this thread at real-time priority (FIFO, the lowest level) where the system allows it
+    (Linux, as root or with an rtprio limit): on a loaded machine an ordinary thread may wake
+    milliseconds late, a real-time one at once. What it had before, None if not allowed."""
+    if sys.platform != "linux":
+        return None
+    try:
+        before = os.sched_getscheduler(0), os.sched_getparam(0)
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+    except OSError:
+        return None
+    return before
+
+
+@contextlib.contextmanager
+def realtime_priority() -> Iterator[bool]:
+    """This thread at real-time priority inside (:func:`ask_realtime`), as it was after; whether
+    it got it. For a timed move: it sleeps most of the time, and must wake on time."""
+    before = ask_realtime()
+    try:
+        yield before is not None
+    finally:
+        if before is not None and sys.platform == "linux":
+            os.sched_setscheduler(0, *before)
+
+
 class Clock(ABC):
     """A source of time in seconds that controllers sleep on."""
 
@@ -34,6 +63,10 @@ class Clock(ABC):
     @abstractmethod
     def sleep(self, dt_s: float) -> None:
         """Let ``dt_s`` seconds pass."""
+
+    def sleep_until(self, t_s: float) -> None:
+        """Return at this clock's ``t_s`` (at once if it has passed): for a timed move's end."""
+        self.sleep(max(0.0, t_s - self.now()))
 
     @property
     def simulated(self) -> bool:
@@ -56,6 +89,12 @@ class WallClock(Clock):
     def sleep(self, dt_s: float) -> None:
         if dt_s > 0:
             time.sleep(dt_s / self.scale)
+
+    def sleep_until(self, t_s: float) -> None:
+        """Return at ``t_s`` (an absolute deadline: no drift from the time spent before)."""
+        left = self._t0 + t_s / self.scale - time.monotonic()
+        if left > 0:
+            time.sleep(left)
 
     def at_monotonic(self, t_s: float) -> float:
         """This clock's reading at the ``time.monotonic`` instant ``t_s``."""

@@ -13,6 +13,7 @@ measured, so an interrupted run loses nothing and ``resume`` continues it.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import re
 from collections.abc import Callable
@@ -20,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from khepera_hil.clock import realtime_priority
 from khepera_hil.control import displacement, stop_safely
 from khepera_hil.dataset import DatasetWriter, Example
 from khepera_hil.robot import Observation, Point, Pose, Robot, WheelSpeeds
@@ -183,13 +185,16 @@ def _lost(robot: Robot, c: CollectConfig, stats: CollectStats, lost: int, obs: O
 
 def _run_for(robot: Robot, left: int, right: int, dt_s: float) -> tuple[WheelSpeeds, float]:
     """Run the wheels at (left, right) for ``dt_s`` and stop; what was sent and the duration
-    measured from the speed command to the stop command (each takes its wire time)."""
+    measured from the speed command to the stop command (each takes its wire time). On the wall
+    clock the move runs at real-time priority where the system allows it, so a loaded machine
+    does not wake the stop late."""
     clock = robot.clock
-    t0 = clock.now()
-    sent = robot.set_speeds(left, right)
-    clock.sleep(max(0.0, dt_s - (clock.now() - t0)))
-    t1 = clock.now()
-    robot.stop()
+    with realtime_priority() if not clock.simulated else contextlib.nullcontext():
+        t0 = clock.now()
+        sent = robot.set_speeds(left, right)
+        clock.sleep_until(t0 + dt_s)
+        t1 = clock.now()
+        robot.stop()
     return sent, t1 - t0
 
 

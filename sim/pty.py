@@ -30,7 +30,7 @@ import time
 import tty
 
 from drivers.protocol import char_time_s
-from khepera_hil.clock import WallClock
+from khepera_hil.clock import WallClock, ask_realtime
 from sim.link import DeviceLink
 
 _POLL_S = 0.05
@@ -101,6 +101,7 @@ class PtyTransport:
     # --- host -> robot ---
 
     def _receive_loop(self) -> None:
+        _line_priority()
         while not self._stop.is_set():
             data = self._read_master()
             if not data:
@@ -222,6 +223,14 @@ class PtyTransport:
                 if e.errno not in (errno.EIO, errno.EBADF):
                     raise
                 return
+
+
+def _line_priority() -> None:
+    """This thread (the line's receiver) asks for real-time priority where the system allows it
+    (:func:`~khepera_hil.clock.ask_realtime`): it stamps each byte's arrival when it wakes, and
+    a late wake-up would make the robot run longer or shorter. Else it stays as it was."""
+    if ask_realtime() is None:
+        log.debug("the line's thread of %s keeps ordinary scheduling", threading.current_thread())
 
 
 def _garbled(data: bytes) -> bytes:
