@@ -14,6 +14,8 @@ import functools
 import cv2
 import numpy as np
 
+from sim.counter_rng import mix64
+
 POOL_FRAMES = 2
 
 
@@ -84,7 +86,4 @@ def offset(image: np.ndarray, *, out: np.ndarray | None = None) -> np.ndarray:
 def _mix(seed: int, n: int) -> int:
     """A well-mixed 64-bit number from (seed, frame number): splitmix64's finaliser, far cheaper
     per frame than a seeded generator."""
-    x = (seed * 0x9E3779B97F4A7C15 + (n + 1) * 0xBF58476D1CE4E5B9) & 0xFFFFFFFFFFFFFFFF
-    x = ((x ^ (x >> 30)) * 0xBF58476D1CE4E5B9) & 0xFFFFFFFFFFFFFFFF
-    x = ((x ^ (x >> 27)) * 0x94D049BB133111EB) & 0xFFFFFFFFFFFFFFFF
-    return x ^ (x >> 31)
+    return mix64((seed * 0x9E3779B97F4A7C15 + (n + 1) * 0xBF58476D1CE4E5B9) & 0xFFFFFFFFFFFFFFFF)

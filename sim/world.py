@@ -32,6 +32,7 @@ from khepera_hil.robot import (
     arc_step,
     wrap_angle,
 )
+from sim.counter_rng import normals
 from sim.pose_history import Breakpoint, PoseHistory
 from sim.world_config import WorldConfig
 from sim.world_geometry import disc_outline
@@ -321,8 +322,8 @@ class World:
         now = self._now()
         tick = self._tick(now)
         volts = self.config.sensors.battery_v - _BATTERY_DRAIN_V_S * now if channel == 0 else 0.05
-        noise = np.random.default_rng([self.config.seed, 5, tick, channel]).normal(0.0, 0.7)
-        return int(np.clip(round(volts / _ANALOG_FULL_V * 1024 + noise), 0, SENSOR_MAX))
+        noise = 0.7 * normals(1, self.config.seed, 5, tick, channel)[0]
+        return min(max(round(volts / _ANALOG_FULL_V * 1024 + noise), 0), SENSOR_MAX)
 
     # ---- integration -------------------------------------------------------------------------
 
@@ -453,10 +454,9 @@ class World:
             cached = self._cache.get(kind)
             if cached is None or cached[0] != tick:
                 self._integrate_to(tick * self.config.sensors.refresh_s)
-                rng = np.random.default_rng(
-                    [self.config.seed, 3 if kind == "proximity" else 4, tick]
-                )
-                cached = (tick, compute(tick * self.config.sensors.refresh_s, rng))
+                stream = 3 if kind == "proximity" else 4
+                noise = np.array(normals(SENSOR_COUNT, self.config.seed, stream, tick))
+                cached = (tick, compute(tick * self.config.sensors.refresh_s, noise))
                 self._cache[kind] = cached
             self._sync()
             return cached[1]
@@ -469,7 +469,7 @@ class World:
         at = np.column_stack([p.x_mm + r * np.cos(rim), p.y_mm + r * np.sin(rim)])
         return at, p.theta_rad + _FACING_ANGLES_RAD
 
-    def _proximity_now(self, _t: float, rng: np.random.Generator) -> tuple[int, ...]:
+    def _proximity_now(self, _t: float, noise: np.ndarray) -> tuple[int, ...]:
         at, facing = self._sensor_frames()
         at -= _IR_INSET_MM * np.column_stack([np.cos(facing), np.sin(facing)])
         angles = facing[:, None] + _IR_RAY_OFFSETS_RAD[None, :]
@@ -478,10 +478,10 @@ class World:
         d = self._scene.cast(origins, dirs) - _IR_INSET_MM
         seen = _IR_RAY_WEIGHTS[None, :] * ir_distance_response(d)
         raw = self._ir_gain * seen.max(axis=1)
-        raw += rng.normal(0.0, self.config.sensors.ir_noise_counts, SENSOR_COUNT)
+        raw += self.config.sensors.ir_noise_counts * noise
         return _counts(raw)
 
-    def _ambient_now(self, t: float, rng: np.random.Generator) -> tuple[int, ...]:
+    def _ambient_now(self, t: float, noise: np.ndarray) -> tuple[int, ...]:
         s = self.config.sensors
         at, facing = self._sensor_frames()
         irradiance = np.full(SENSOR_COUNT, s.ambient_background)
@@ -496,7 +496,7 @@ class World:
             irradiance += lit * ambient_lobe(cos_phi) * lamp_irradiance(lamp.power_w, d)
         h = ambient_response(self._ambient_gain * irradiance)
         raw = s.ambient_dark - (s.ambient_dark - s.ambient_bright) * h
-        raw += rng.normal(0.0, s.ambient_noise_counts, SENSOR_COUNT)
+        raw += s.ambient_noise_counts * noise
         return _counts(raw)
 
     def _body_blocks(self, at: np.ndarray, to_lamp: np.ndarray, d: np.ndarray) -> np.ndarray:
