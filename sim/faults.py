@@ -110,8 +110,20 @@ class FaultInjector:
         self._held = b""
         self._lock = threading.Lock()
 
+    @property
+    def config(self) -> FaultConfig:
+        """The faults applied (may be replaced between commands)."""
+        return self._config
+
+    @config.setter
+    def config(self, config: FaultConfig) -> None:
+        # whether any fault can happen, kept: asked for every line, per fault kind
+        self._config, self._active = config, config.active
+
     def reset_now(self) -> bool:
         """Decide, before a command is handled, whether the robot resets instead."""
+        if not self._active:
+            return False
         with self._lock:
             return self._hit("reset")
 
@@ -119,7 +131,7 @@ class FaultInjector:
         """The chunks a reply goes out as (none when dropped or held back)."""
         if not reply:
             return []
-        if not self.config.active and not self._held:
+        if not self._active and not self._held:
             return [Chunk(reply)]
         with self._lock:
             if self._hit("drop"):
