@@ -71,6 +71,7 @@ _HELD_MM = 1e-9  # a contact step that moves the centre less than this was held 
 _IR_INSET_MM = 1.0  # rays start this far inside the rim, so a touching wall is still seen
 _IR_RAY_OFFSETS_RAD = np.radians(np.linspace(-70.0, 70.0, 29))
 _IR_RAY_WEIGHTS = ir_angular_response(_IR_RAY_OFFSETS_RAD)
+_IR_FAINT = 1e-6  # reflected counts below which the rays are not cast (a far wall, no reading)
 _RIM_ANGLES_RAD = np.array(SENSOR_RIM_ANGLES_RAD)
 _FACING_ANGLES_RAD = np.array(SENSOR_ANGLES_RAD)
 _ANALOG_FULL_V = 4.09  # 1024 counts
@@ -470,6 +471,20 @@ class World:
         return at, p.theta_rad + _FACING_ANGLES_RAD
 
     def _proximity_now(self, _t: float, noise: np.ndarray) -> tuple[int, ...]:
+        raw = self.config.sensors.ir_noise_counts * noise
+        if self._ir_reach() >= _IR_FAINT:  # else every reflection is below a millionth of a count
+            raw += self._ir_seen()
+        return _counts(raw)
+
+    def _ir_reach(self) -> float:
+        """An upper bound on any sensor's reflected counts: nothing is nearer a ray's origin
+        (within the inset of the rim) than the body's gap to it less the inset, and the
+        response falls with distance."""
+        gap_mm = self.clearance_mm(self._pose.point) - 2 * _IR_INSET_MM
+        return float(self._ir_gain.max()) * float(ir_distance_response(gap_mm))
+
+    def _ir_seen(self) -> np.ndarray:
+        """Each sensor's reflected counts (8,): the strongest of its weighted rays."""
         at, facing = self._sensor_frames()
         at -= _IR_INSET_MM * np.column_stack([np.cos(facing), np.sin(facing)])
         angles = facing[:, None] + _IR_RAY_OFFSETS_RAD[None, :]
@@ -477,9 +492,7 @@ class World:
         origins = np.broadcast_to(at[:, None, :], dirs.shape)
         d = self._scene.cast(origins, dirs) - _IR_INSET_MM
         seen = _IR_RAY_WEIGHTS[None, :] * ir_distance_response(d)
-        raw = self._ir_gain * seen.max(axis=1)
-        raw += self.config.sensors.ir_noise_counts * noise
-        return _counts(raw)
+        return self._ir_gain * seen.max(axis=1)
 
     def _ambient_now(self, t: float, noise: np.ndarray) -> tuple[int, ...]:
         s = self.config.sensors

@@ -337,6 +337,26 @@ def test_proximity_saturates_near_a_wall_and_fades_beyond_55_mm():
     assert values == sorted(values, reverse=True)
 
 
+def test_proximity_skips_the_rays_only_where_no_reflection_reaches_a_millionth_of_a_count():
+    world = World(load_world(), SimClock())  # boxes, posts, walls
+    rng = np.random.default_rng(5)
+    skipped = 0
+    for x, y, th in zip(
+        rng.uniform(30, 970, 400), rng.uniform(30, 720, 400), rng.uniform(-3, 3, 400), strict=True
+    ):
+        pose = Pose(float(x), float(y), float(th))
+        if world.clearance_mm(pose.point) <= 0:
+            continue  # inside an obstacle
+        world.set_pose(pose)
+        seen = world._ir_seen()  # every ray cast
+        if world._ir_reach() < 1e-6:  # the bound the readings skip the cast by
+            skipped += 1
+            assert seen.max() < 1e-6
+        else:
+            assert world._ir_reach() >= seen.max() - 1e-9
+    assert 50 < skipped < 400  # both cases exercised
+
+
 def test_proximity_angular_response_is_half_at_42_degrees_and_zero_beyond_70():
     world, clock = make(sensors=QUIET)
     sensor = 3
