@@ -262,7 +262,9 @@ AHEAD_SENSORS = (1, 2, 3, 4)
 
 
 def _blocked(robot: Robot, threshold: int) -> bool:
-    return max(robot.read_proximity()[i] for i in AHEAD_SENSORS) >= threshold
+    """Whether a sensor ahead reads ``threshold`` or more: one ``N`` on the line, not one each."""
+    proximity = robot.read_proximity()
+    return max(proximity[i] for i in AHEAD_SENSORS) >= threshold
 
 
 def _back_off(robot: Robot, c: CollectConfig, stats: CollectStats) -> None:

@@ -91,6 +91,17 @@ def test_proximity_backs_the_robot_off_walls_the_margin_lets_it_reach(tmp_path):
     assert len(touching) < 0.1 * len(poses)  # it reverses off the wall instead of pushing on
 
 
+def test_each_example_reads_the_proximity_sensors_once(tmp_path):
+    """An ``N`` costs ~40 ms at 9600 baud: the obstacle check reads all eight in one go."""
+    robot = KinematicRobot(seed=2)
+    reads = []
+    read_proximity = robot.read_proximity
+    robot.read_proximity = lambda: (reads.append(1), read_proximity())[1]
+    stats, _ = collect_watching(robot, tmp_path / "d.csv", CollectConfig(n=40, seed=2))
+    # one check before each move: a move gives an example or a lost frame, a block a back-off
+    assert stats.recorded <= len(reads) <= stats.recorded + stats.discarded + stats.recoveries
+
+
 def test_under_lab_realism_each_example_is_the_true_displacement(tmp_path):
     """A late, lossy, JPEG camera, lagging motors and a paced line: each example is what the
     move did (from the pose at its speed command to the pose at rest afterwards) within what
