@@ -403,7 +403,7 @@ class ExtendedKohonenMap:
     def forward(self, x: Any) -> np.ndarray:
         """The output for input ``x``: the forward winner's fan-out (one vector or a batch)."""
         winners = np.atleast_1d(self.winner_forward(x))
-        out = self.fan_out[winners]
+        out = self._fan_out[winners] * self._out_scale + self._out_offset  # fan_out's rows
         return np.asarray(out[0] if np.ndim(x) == 1 else out)
 
     def winner_backward(
@@ -441,7 +441,7 @@ class ExtendedKohonenMap:
         ``None`` means ``DEFAULT_TOL_FRACTION`` x each component's standard deviation.
         """
         winners = np.atleast_1d(self.winner_backward(y, order, tol))
-        out = self.fan_in[winners]
+        out = self._fan_in[winners] * self._in_scale + self._in_offset  # fan_in's rows
         return np.asarray(out[0] if np.ndim(y) == 1 else out)
 
     def _ordered_competition(

@@ -135,13 +135,14 @@ class EkmSteering:
         and the robot would stand there until its steps run out. A go-to query never asks to
         stand still (arriving ends the run), so such neurons do not compete."""
         query = (float(theta_rad), float(delta_mm))
-        moves = (self.ekm.fan_out[:, 1] >= STILL_MM) | (np.abs(self.ekm.fan_out[:, 0]) >= STILL_RAD)
+        fan_out = self.ekm.fan_out  # a copy in output units: made once
+        moves = (fan_out[:, 1] >= STILL_MM) | (np.abs(fan_out[:, 0]) >= STILL_RAD)
         among = moves if moves.any() else None
         winner = int(
             self.ekm.winner_backward(np.array(query), order=self.order, tol=self.tol, among=among)
         )
         left, right = (float(v) for v in self.ekm.fan_in[winner])
-        theta, delta = (float(v) for v in self.ekm.fan_out[winner])
+        theta, delta = (float(v) for v in fan_out[winner])
         return Decision(left, right, query, winner, (theta, delta))
 
     def predict(self, speeds: WheelSpeeds) -> tuple[float, float]:
