@@ -15,8 +15,6 @@ from __future__ import annotations
 import itertools
 import math
 from collections import deque
-from collections.abc import Sequence
-from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -31,11 +29,10 @@ from khepera_hil.robot import (
     TrackingStatus,
     wrap_angle,
 )
+from vision import detection
 from vision.calibration import FloorCalibrator, FloorMapping, Intrinsics
+from vision.detection import Detections, Roi
 from vision.markers import MarkerLayout, aruco_dictionary
-
-Roi = tuple[int, int, int, int]
-"""A search region in pixels: x0, y0, x1, y1 (exclusive)."""
 
 # Direction of each ArUco corner (TL, TR, BR, BL) from the marker centre, relative to the top.
 _CORNER_ANGLES_RAD = np.radians([45.0, -45.0, -135.0, 135.0])
@@ -53,34 +50,7 @@ UNCHANGED_SHARE = 0.002
 """A region where at most this share of the pixels differ by more than UNCHANGED_LEVELS grey
 levels from when the target was found there shows the target where it was (see
 ``Tracker._target_unchanged``)."""
-FLOOR_THRESHOLD_WINDOW_PX = 13
-"""The adaptive threshold's window around a floor marker (OpenCV tries 3, 13 and 23)."""
 _SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_MAX_ITER + cv2.TERM_CRITERIA_EPS, 30, 0.01)
-
-
-@dataclass(frozen=True)
-class Detections:
-    """The markers found in the last frame (raw pixel corners, TL TR BR BL) and where it looked."""
-
-    ids: tuple[int, ...] = ()
-    corners: tuple[np.ndarray, ...] = ()
-    rois: tuple[Roi, ...] = ()
-    full_frame: bool = True
-
-    def of(self, marker_id: int) -> list[np.ndarray]:
-        """The (4,2) corners of every detection of ``marker_id``."""
-        return [c for i, c in zip(self.ids, self.corners, strict=True) if i == marker_id]
-
-    def draw(self, image: np.ndarray) -> np.ndarray:
-        """A copy of ``image`` with the detected markers and the search regions drawn on it."""
-        out = image.copy()
-        for x0, y0, x1, y1 in self.rois:
-            cv2.rectangle(out, (x0, y0), (x1 - 1, y1 - 1), (255, 160, 0), 1)
-        if self.ids:
-            corners = [c.reshape(1, 4, 2).astype(np.float32) for c in self.corners]
-            ids = np.array(self.ids, dtype=np.int32).reshape(-1, 1)
-            cv2.aruco.drawDetectedMarkers(out, corners, ids)
-        return out
 
 
 class PoseFilter:
@@ -149,11 +119,11 @@ class Tracker:
         self.calibrator = FloorCalibrator(self.layout, intrinsics)
         self._filter = PoseFilter(smoothing)
         dictionary = aruco_dictionary(self.layout)
-        self._detector = cv2.aruco.ArucoDetector(dictionary, _detector_params())
-        self._coarse_detector = cv2.aruco.ArucoDetector(dictionary, _coarse_params())
-        self._roi_params = _robot_params()
+        self._detector = cv2.aruco.ArucoDetector(dictionary, detection.detector_params())
+        self._coarse_detector = cv2.aruco.ArucoDetector(dictionary, detection.coarse_params())
+        self._roi_params = detection.robot_params()
         self._roi_detector = cv2.aruco.ArucoDetector(dictionary, self._roi_params)
-        self._floor_params = _floor_params()
+        self._floor_params = detection.floor_params()
         self._floor_detector = cv2.aruco.ArucoDetector(dictionary, self._floor_params)
         self._min_perimeter_rate = self._roi_params.minMarkerPerimeterRate
         self.detections = Detections()
@@ -238,7 +208,7 @@ class Tracker:
             found = self._refined(image, self._detect_in(image, looks))
             if len(looks) < len(searches):  # the target is where it was: its corners as they were
                 assert self._target_px is not None
-                ids, corners = _dedupe(
+                ids, corners = detection.dedupe(
                     [self.layout.target_id, *found.ids], [self._target_px, *found.corners]
                 )
                 found = Detections(ids, corners, tuple(roi for _, roi in searches), False)
@@ -260,7 +230,7 @@ class Tracker:
         ref_roi, ref = self._target_ref
         if ref_roi != roi:
             return False
-        d = cv2.absdiff(_grey(image, roi), ref)
+        d = cv2.absdiff(detection.grey(image, roi), ref)
         _, changed = cv2.threshold(d, UNCHANGED_LEVELS, 255, cv2.THRESH_BINARY)
         return cv2.countNonZero(changed) <= UNCHANGED_SHARE * d.size
 
@@ -273,7 +243,7 @@ class Tracker:
             return
         roi = self._floor_box(self._target_px, image.shape)
         if self._target_ref is None or self._target_ref[0] != roi or found[0] is not self._kept:
-            self._target_ref = (roi, _grey(image, roi).copy())
+            self._target_ref = (roi, detection.grey(image, roi).copy())
             self._kept = found[0]
 
     def _regions_do(self, found: Detections, searches: list[tuple[int, Roi]]) -> bool:
@@ -283,13 +253,13 @@ class Tracker:
         robot_id = self.layout.robot_id
         if robot_id not in ids or self._corner_moved(found):
             return False
-        robot = _bounds(found.of(robot_id)[0])
+        robot = detection.bounds(found.of(robot_id)[0])
         for marker_id, _ in searches:
             if marker_id in ids or marker_id == robot_id:
                 continue
             last = self._target_px if marker_id == self.layout.target_id else None
             last = self._corner_px.get(marker_id, last)
-            if last is None or not _overlap(_bounds(last), robot):
+            if last is None or not detection.overlap(detection.bounds(last), robot):
                 return False
         return True
 
@@ -339,11 +309,11 @@ class Tracker:
         if max(image.shape[:2]) >= COARSE_MIN_SIDE_PX:
             grey = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
             corners, ids, _ = self._coarse_detector.detectMarkers(cv2.pyrDown(grey))
-            coarse = _detections(corners, ids, (0, 0), True)
+            coarse = detection.detections(corners, ids, (0, 0), True)
             if self._seen_whole | {self.layout.robot_id} <= set(coarse.ids):
                 h, w = grey.shape
                 rois = [
-                    (i, _box(2 * c.mean(axis=0) + 0.5, 2.4 * _extent(c), w, h))
+                    (i, detection.box(2 * c.mean(axis=0) + 0.5, 2.4 * detection.extent(c), w, h))
                     for i, c in zip(coarse.ids, coarse.corners, strict=True)
                 ]
                 fine = self._detect_in(image, rois)
@@ -358,7 +328,7 @@ class Tracker:
         floor marker's region with the floor detector (its corners are refined after)."""
         if searches is None:
             corners, ids, _ = self._detector.detectMarkers(image)
-            return _detections(corners, ids, (0, 0), True)
+            return detection.detections(corners, ids, (0, 0), True)
         all_corners: list[np.ndarray] = []
         all_ids: list[int] = []
         full_side = max(image.shape[:2])
@@ -373,10 +343,10 @@ class Tracker:
                 params.minMarkerPerimeterRate = rate
                 detector.setDetectorParameters(params)
             corners, ids, _ = detector.detectMarkers(image[y0:y1, x0:x1])
-            found = _detections(corners, ids, (x0, y0), False)
+            found = detection.detections(corners, ids, (x0, y0), False)
             all_corners.extend(found.corners)
             all_ids.extend(found.ids)
-        kept_ids, kept_corners = _dedupe(all_ids, all_corners)
+        kept_ids, kept_corners = detection.dedupe(all_ids, all_corners)
         return Detections(kept_ids, kept_corners, tuple(roi for _, roi in searches), False)
 
     def _rois(self, shape: tuple[int, ...]) -> list[tuple[int, Roi]]:
@@ -388,7 +358,7 @@ class Tracker:
         centre = last.mean(axis=0)
         motion = centre - self._robot_px[0].mean(axis=0) if len(self._robot_px) == 2 else 0.0
         reach = ROBOT_REACH * side + float(np.linalg.norm(motion))
-        searches = [(self.layout.robot_id, _box(centre + motion, reach, w, h))]
+        searches = [(self.layout.robot_id, detection.box(centre + motion, reach, w, h))]
         floor = []
         if self._target_px is not None:
             floor.append((self.layout.target_id, self._target_px))
@@ -404,7 +374,7 @@ class Tracker:
     def _floor_box(corners: np.ndarray, shape: tuple[int, ...]) -> Roi:
         """The region a floor marker (the target, a corner marker) is looked for in."""
         h, w = shape[:2]
-        return _box(corners.mean(axis=0), 1.2 * _extent(corners), w, h)
+        return detection.box(corners.mean(axis=0), 1.2 * detection.extent(corners), w, h)
 
     # ------------------------------------------------------------ geometry
 
@@ -488,100 +458,6 @@ class Tracker:
         return Observation(t_s, pose, target, status, "; ".join(notes), index)
 
 
-def _detector_params() -> cv2.aruco.DetectorParameters:
-    """OpenCV's defaults; corners refined by lines fitted to the marker's edges, bits read finer."""
-    params = cv2.aruco.DetectorParameters()
-    params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_CONTOUR
-    # bits read from 8 px a cell, not 4: a marker some 20 px across under a tilted lens was
-    # missed in every frame at some poses (800x450 camera); it costs no more
-    params.perspectiveRemovePixelPerCell = 8
-    return params
-
-
-def _robot_params() -> cv2.aruco.DetectorParameters:
-    """For the region around the robot: adaptive thresholds of 3 and 13 pixels, not also 23,
-    which on the test scenes gave the very same poses (the candidates it adds are dropped as
-    repeats) for a third more of the cost."""
-    params = _detector_params()
-    params.adaptiveThreshWinSizeMax = 13
-    return params
-
-
-def _coarse_params() -> cv2.aruco.DetectorParameters:
-    """For the half-resolution look at a whole frame, which only says where to look in full
-    resolution: adaptive thresholds of 3 and 13 pixels, not also 23 (a third of the cost; it
-    finds every marker the three find on the test scenes, and a miss costs a full search)."""
-    params = _detector_params()
-    params.adaptiveThreshWinSizeMax = 13
-    return params
-
-
-def _floor_params() -> cv2.aruco.DetectorParameters:
-    """For a region around a floor marker (the target, a corner marker): one adaptive threshold
-    instead of three and no corner refinement, since its corners are refined by cornerSubPix
-    after (see ``Tracker._refined``); half the cost of the robot's search."""
-    params = _detector_params()
-    params.adaptiveThreshWinSizeMin = params.adaptiveThreshWinSizeMax = FLOOR_THRESHOLD_WINDOW_PX
-    params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_NONE
-    return params
-
-
-def _detections(
-    corners: Sequence[np.ndarray], ids: np.ndarray | None, offset: tuple[int, int], full: bool
-) -> Detections:
-    """OpenCV's detections of an image region at ``offset`` in whole-frame pixels."""
-    if ids is None or len(ids) == 0:
-        return Detections((), (), (), full)
-    shift = np.array(offset, dtype=np.float64)
-    pts = tuple(np.asarray(c, dtype=np.float64).reshape(4, 2) + shift for c in corners)
-    return Detections(tuple(int(i) for i in ids.reshape(-1)), pts, (), full)
-
-
 def _largest_step(v: list[float]) -> float:
     """The largest difference between neighbours in ``v``."""
     return max(abs(b - a) for a, b in itertools.pairwise(v))
-
-
-def _grey(image: np.ndarray, roi: Roi) -> np.ndarray:
-    """A region of the image in grey."""
-    x0, y0, x1, y1 = roi
-    crop = image[y0:y1, x0:x1]
-    return crop if crop.ndim == 2 else cv2.cvtColor(crop, cv2.COLOR_BGR2GRAY)
-
-
-def _dedupe(ids: list[int], corners: list[np.ndarray]) -> tuple[tuple[int, ...], tuple]:
-    """Drop repeats of one marker found in two overlapping regions."""
-    kept_ids: list[int] = []
-    kept: list[np.ndarray] = []
-    for i, c in zip(ids, corners, strict=True):
-        same = any(
-            j == i and np.linalg.norm(k.mean(axis=0) - c.mean(axis=0)) < 2.0
-            for j, k in zip(kept_ids, kept, strict=True)
-        )
-        if not same:
-            kept_ids.append(i)
-            kept.append(c)
-    return tuple(kept_ids), tuple(kept)
-
-
-def _extent(corners: np.ndarray) -> float:
-    """A marker's size in pixels: the larger side of its corners' bounding box."""
-    return float(np.abs(corners.max(axis=0) - corners.min(axis=0)).max())
-
-
-def _bounds(corners: np.ndarray) -> Roi:
-    """The pixel box around a marker's corners."""
-    x0, y0 = np.floor(corners.min(axis=0)).astype(int)
-    x1, y1 = np.ceil(corners.max(axis=0)).astype(int) + 1
-    return int(x0), int(y0), int(x1), int(y1)
-
-
-def _overlap(a: Roi, b: Roi) -> bool:
-    return a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]
-
-
-def _box(centre: np.ndarray, half: float, w: int, h: int) -> Roi:
-    half = max(half, 12.0)
-    x0, y0 = int(max(0, centre[0] - half)), int(max(0, centre[1] - half))
-    x1, y1 = int(min(w, centre[0] + half + 1)), int(min(h, centre[1] + half + 1))
-    return x0, y0, x1, y1

@@ -23,7 +23,8 @@ from tests.support.tracker_scenes import (
     random_poses,
 )
 from vision import tracker as tracker_module
-from vision.tracker import Detections, PoseFilter, Tracker
+from vision.detection import Detections
+from vision.tracker import PoseFilter, Tracker
 
 
 def track_all(tracker: Tracker, cam, poses, targets=None, **render) -> list:
