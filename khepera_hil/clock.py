@@ -49,7 +49,7 @@ def realtime_priority() -> Iterator[bool]:
     try:
         yield before is not None
     finally:
-        if before is not None and sys.platform == "linux":
+        if before is not None:  # only ever set on Linux
             os.sched_setscheduler(0, *before)
 
 
