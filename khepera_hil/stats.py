@@ -14,7 +14,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy import stats
 
 CONFIDENCE = 0.95
 RESAMPLES = 2000
@@ -31,6 +30,15 @@ resample by resample. Same intervals, bit for bit: a 2000-resample median interv
 0.3 s one resample at a time (most of a fig6 summary), a few ms at once."""
 
 
+def _scipy_stats() -> Any:
+    """scipy.stats, imported when first needed: it takes about a second to import, and the
+    experiments' worker processes, which import this module with the results code, never
+    compute an interval."""
+    from scipy import stats
+
+    return stats
+
+
 def _along_axis(statistic: Callable[..., Any]) -> Callable[[np.ndarray, int], Any]:
     if statistic in AXIS_STATISTICS:
         return lambda x, axis: statistic(x, axis=axis)
@@ -43,7 +51,7 @@ def wilson_interval(successes: int, n: int, confidence: float = CONFIDENCE) -> I
         return NO_INTERVAL
     if not 0 <= successes <= n:
         raise ValueError(f"successes must be within 0..{n}, got {successes}")
-    ci = stats.binomtest(successes, n).proportion_ci(confidence, method="wilson")
+    ci = _scipy_stats().binomtest(successes, n).proportion_ci(confidence, method="wilson")
     return float(ci.low), float(ci.high)
 
 
@@ -59,7 +67,7 @@ def bootstrap_interval(
     if np.all(data == data[0]):
         value = float(statistic(data))
         return value, value
-    result = stats.bootstrap(
+    result = _scipy_stats().bootstrap(
         (data,),
         _along_axis(statistic),
         vectorized=True,
@@ -99,7 +107,7 @@ def mcnemar_exact(only_a: int, only_b: int) -> float:
     discordant = only_a + only_b
     if discordant == 0:
         return 1.0
-    return float(stats.binomtest(only_a, discordant, 0.5).pvalue)
+    return float(_scipy_stats().binomtest(only_a, discordant, 0.5).pvalue)
 
 
 def compare_paired(a: Sequence[bool], b: Sequence[bool]) -> PairedComparison:
