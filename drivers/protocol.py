@@ -7,8 +7,10 @@ See ``shared/docs/khepera-protocol.md`` for the reference this follows.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from functools import lru_cache
+from typing import Any
 
 BANNER_FIRST = "ROM of minirobot KHEPERA"
 BANNER_LINES = (
@@ -145,8 +147,37 @@ def spec_for(letter: str, raw: bytes = b"") -> CommandSpec:
         raise UnknownCommand(f"unknown command {letter!r}", raw) from None
 
 
+CACHED_LINES = 1024
+"""Lines each direction's encoder and decoder remember (see :func:`_remembered`)."""
+
+
+def _remembered(fn: Callable[..., Any]) -> Callable[..., Any]:
+    """``fn`` (a pure function of its positional arguments) remembering its last answers.
+
+    A control loop sends the same few lines and gets many of the same replies step after step;
+    each costs tens of microseconds of checks, several times per transaction. Only answers are
+    remembered, never errors (they are raised again, each time); arguments are told apart by
+    type too (``True`` is not ``1``), and an unhashable one is simply not remembered.
+    """
+    cached = lru_cache(maxsize=CACHED_LINES, typed=True)(fn)
+
+    def call(*args: Any) -> Any:
+        try:
+            return cached(*args)
+        except TypeError:
+            return fn(*args)
+
+    return call
+
+
 def encode_command(letter: str, *args: int, payload: str = "", terminator: bytes = b"\n") -> bytes:
     """Build a command line, checking the letter, the argument count and every range."""
+    line: bytes = _encode_command(letter, payload, terminator, *args)
+    return line
+
+
+@_remembered
+def _encode_command(letter: str, payload: str, terminator: bytes, *args: int) -> bytes:
     spec = spec_for(letter)
     _check_values(spec.args, args, f"command {letter}", MalformedCommand)
     fields = [letter, *(str(int(a)) for a in args)]
@@ -159,6 +190,12 @@ def encode_command(letter: str, *args: int, payload: str = "", terminator: bytes
 
 def decode_command(line: bytes) -> Command:
     """Parse one command line (terminator already stripped) on the device side."""
+    command: Command = _decode_command(line)
+    return command
+
+
+@_remembered
+def _decode_command(line: bytes) -> Command:
     text = _ascii(line, MalformedCommand)
     fields = text.split(",")
     letter = fields[0]
@@ -176,6 +213,12 @@ def decode_command(line: bytes) -> Command:
 
 def encode_reply(letter: str, *values: int | str) -> bytes:
     """Build a reply line (lower-case letter, values, CR LF) for a command letter."""
+    line: bytes = _encode_reply(letter, *values)
+    return line
+
+
+@_remembered
+def _encode_reply(letter: str, *values: int | str) -> bytes:
     spec = spec_for(letter)
     if letter not in (_VERSION_LETTER, _TURRET_LETTER):
         _check_values(spec.reply, values, f"reply {letter.lower()}", MalformedReply)
@@ -199,6 +242,12 @@ def decode_reply(line: bytes, letter: str) -> Values:
     one string). Raises :class:`ErrorReply`, :class:`UnexpectedReply`, :class:`MalformedReply`
     or :class:`UnsupportedDialect`; it never returns values that belong to another command.
     """
+    values: Values = _decode_reply(line, letter)
+    return values
+
+
+@_remembered
+def _decode_reply(line: bytes, letter: str) -> Values:
     spec = spec_for(letter)
     text = _ascii(line.rstrip(b"\r\n"), MalformedReply, line)
     check_dialect(text, line)
