@@ -16,6 +16,7 @@ ARCHETYPE_FIELDS: dict[str, tuple[str, ...]] = {
     "Points2D": ("positions", "radii", "colors"),
     "TextLog": ("text", "level"),
     "LineStrips2D": ("strips", "labels", "colors"),
+    "EncodedImage": ("blob", "media_type"),
 }
 
 

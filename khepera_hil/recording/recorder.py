@@ -28,7 +28,7 @@ import numpy as np
 from khepera_hil import __version__
 from khepera_hil.config import RecorderConfig
 from khepera_hil.recording.blueprint import default_blueprint
-from khepera_hil.recording.columns import ColumnBuffer, Stamp, time_indexes
+from khepera_hil.recording.columns import ColumnBuffer, Stamp
 from khepera_hil.recording.compact import compact_rrd
 from khepera_hil.recording.frames import FrameEncoder
 from khepera_hil.recording.shapes import closed, jsonable, sensor_bars, serial_text, winner_row
@@ -523,17 +523,21 @@ class Recorder(RunLog):
             self._last_flush_wall = time.monotonic()
 
     def _send_frame(self, stamp: Stamp, jpeg: bytes) -> None:
-        step, sim_s, wall_ns = stamp
-        self._stream.send_columns(
-            "camera/image",
-            indexes=time_indexes([step], [sim_s], [wall_ns]),
-            columns=self._rr.EncodedImage.columns(blob=[jpeg], media_type=["image/jpeg"]),
-        )
+        """An encoded frame (from the encoder's thread) joins the buffered rows: frames go out
+        many at a time with the next push (one ``send_columns`` per frame cost ~0.5 ms)."""
+        with self._lock:
+            self._columns.row(
+                "camera/image",
+                (self._rr.EncodedImage,),
+                stamp,
+                blob=jpeg,
+                media_type="image/jpeg",
+            )
 
     def flush(self) -> None:
         """Send every buffered row and frame and wait until the file has them."""
-        self._push()
         self._encoder.join()
+        self._push()
         self._stream.flush()
 
     def close(self) -> None:

@@ -39,9 +39,18 @@ def winner_row(weights: Any, winner: int) -> np.ndarray:
 def closed(points: np.ndarray) -> np.ndarray:
     """An outline as a closed (N, 2) strip: the first point again at the end."""
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    if len(pts) > 2 and not np.allclose(pts[0], pts[-1]):
+    if len(pts) > 2 and not _close(pts[0].tolist(), pts[-1].tolist()):
         pts = np.vstack([pts, pts[:1]])
     return pts
+
+
+def _close(a: list[float], b: list[float]) -> bool:
+    """``np.allclose(a, b)`` for two short vectors of floats, without numpy's ~30 us per call
+    (an outline per marker per kept frame)."""
+    return all(
+        x == y or (math.isfinite(x) and math.isfinite(y) and abs(x - y) <= 1e-8 + 1e-5 * abs(y))
+        for x, y in zip(a, b, strict=True)
+    )
 
 
 def jsonable(value: Any) -> Any:

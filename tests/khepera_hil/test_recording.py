@@ -587,3 +587,15 @@ def test_saving_and_viewing_live_at_once_both_get_the_whole_run(tmp_path):
     finally:
         os.killpg(viewer.pid, signal.SIGKILL)  # the wrapper and the server it started
         viewer.wait(timeout=30)
+
+
+def test_an_outline_is_closed_exactly_when_numpy_would_call_its_ends_apart():
+    from khepera_hil.recording.shapes import _close, closed
+
+    edge = [0.0, -0.0, 1.0, 1.0 + 1e-9, 1.0 + 2e-5, 1e-9, np.inf, -np.inf, np.nan, 1e300, 5.00004]
+    for x in edge:
+        for y in edge:
+            for a, b in (([x, 1.0], [y, 1.0]), ([1.0, x], [1.0, y]), ([x, x], [y, x])):
+                assert _close(a, b) == bool(np.allclose(a, b)), (a, b)
+    square = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], float)
+    assert len(closed(square)) == 5 and len(closed(closed(square))) == 5
