@@ -125,6 +125,8 @@ class Tracker:
         self._roi_detector = cv2.aruco.ArucoDetector(dictionary, self._roi_params)
         self._floor_params = detection.floor_params()
         self._floor_detector = cv2.aruco.ArucoDetector(dictionary, self._floor_params)
+        self._tracking_params = detection.tracking_params()
+        self._tracking_detector = cv2.aruco.ArucoDetector(dictionary, self._tracking_params)
         self._min_perimeter_rate = self._roi_params.minMarkerPerimeterRate
         self.detections = Detections()
         self._since_full = 0
@@ -205,7 +207,8 @@ class Tracker:
         if self._tracking():
             searches = self._rois(image.shape)
             looks = [s for s in searches if not self._target_unchanged(image, s)]
-            found = self._refined(image, self._detect_in(image, looks))
+            large = _diagonal(self._robot_px[-1]) >= detection.TRACKING_MIN_DIAGONAL_PX
+            found = self._refined(image, self._detect_in(image, looks, tracking=large))
             if len(looks) < len(searches):  # the target is where it was: its corners as they were
                 assert self._target_px is not None
                 ids, corners = detection.dedupe(
@@ -323,9 +326,12 @@ class Tracker:
         self._seen_whole = set(found.ids)
         return found
 
-    def _detect_in(self, image: np.ndarray, searches: list[tuple[int, Roi]] | None) -> Detections:
+    def _detect_in(
+        self, image: np.ndarray, searches: list[tuple[int, Roi]] | None, *, tracking: bool = False
+    ) -> Detections:
         """Markers in the whole image (None), or in each (marker id, region) searched for it: a
-        floor marker's region with the floor detector (its corners are refined after)."""
+        floor marker's region with the floor detector (its corners are refined after), the
+        robot's with the robot detector (``tracking``: the one for tracking a large marker)."""
         if searches is None:
             corners, ids, _ = self._detector.detectMarkers(image)
             return detection.detections(corners, ids, (0, 0), True)
@@ -335,7 +341,9 @@ class Tracker:
         for marker_id, (x0, y0, x1, y1) in searches:
             # the same smallest marker as in the whole frame, else noise blobs become candidates
             rate = min(self._min_perimeter_rate * full_side / max(x1 - x0, y1 - y0), 1.0)
-            if marker_id == self.layout.robot_id:
+            if marker_id == self.layout.robot_id and tracking:
+                params, detector = self._tracking_params, self._tracking_detector
+            elif marker_id == self.layout.robot_id:
                 params, detector = self._roi_params, self._roi_detector
             else:
                 params, detector = self._floor_params, self._floor_detector
@@ -456,6 +464,11 @@ class Tracker:
         index: int,
     ) -> Observation:
         return Observation(t_s, pose, target, status, "; ".join(notes), index)
+
+
+def _diagonal(corners: np.ndarray) -> float:
+    """A marker's diagonal in pixels (TL to BR)."""
+    return float(np.linalg.norm(corners[0] - corners[2]))
 
 
 def _largest_step(v: list[float]) -> float:
