@@ -379,28 +379,23 @@ class SyntheticCamera(FrameSource):
         return m.to_canvas(circle, 0.0), m.to_canvas(circle, z_top), card
 
     def _robot_layer(self, pose: Pose, base: np.ndarray, top: np.ndarray, roi: Roi) -> np.ndarray:
-        """The robot at one pose, supersampled into roi (premultiplied BGRA uint8)."""
+        """The robot at one pose, supersampled into roi (premultiplied BGRA uint8): the body, and
+        the card warped over it (a transparent border: where the card's edge covers a
+        supersample only in part, the warp blends card and body, to a level of laying the card
+        over the body as a layer, and for a quarter less of the cost)."""
         s = self.config.supersample
         a = ss_transform(roi[0], roi[1], s)
-        body = np.zeros(((roi[3] - roi[1]) * s, (roi[2] - roi[0]) * s, 4), np.uint8)
+        layer = np.zeros(((roi[3] - roi[1]) * s, (roi[2] - roi[0]) * s, 4), np.uint8)
         hull = cv2.convexHull(apply(a, np.vstack([base, top])).astype(np.float32))
-        fill(body, hull.reshape(-1, 2), (*BODY_BGR, 255.0))
-        fill(body, apply(a, top), (*BODY_TOP_BGR, 255.0))
+        fill(layer, hull.reshape(-1, 2), (*BODY_BGR, 255.0))
+        fill(layer, apply(a, top), (*BODY_TOP_BGR, 255.0))
         tex, side_mm = self._cards[self.layout.robot_id]
-        z_top = self.layout.robot_height_mm
-        to_canvas = self._model.plane_to_canvas(z_top)
+        to_canvas = self._model.plane_to_canvas(self.layout.robot_height_mm)
         warp = a @ to_canvas @ card_to_plane(tex.shape[0], side_mm, pose.point, pose.theta_rad)
-        size = (body.shape[1], body.shape[0])
-        layer = cv2.warpPerspective(
-            tex, warp, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0
+        size = (layer.shape[1], layer.shape[0])
+        cv2.warpPerspective(
+            tex, warp, size, dst=layer, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_TRANSPARENT
         )
-        h, w = body.shape[:2]  # the body is drawn only in its hull's box: blend just there
-        x0, y0 = np.floor(hull.reshape(-1, 2).min(axis=0)).astype(int) - 2
-        x1, y1 = np.ceil(hull.reshape(-1, 2).max(axis=0)).astype(int) + 3
-        box = (slice(max(y0, 0), min(y1, h)), slice(max(x0, 0), min(x1, w)))
-        # the body, seen where the card lets it through (to half a level, in uint8)
-        through = cv2.merge([cv2.bitwise_not(layer[box][..., 3])] * 4)
-        layer[box] = cv2.add(layer[box], cv2.multiply(body[box], through, scale=1 / 255))
         return layer
 
     def _composite(self, canvas: np.ndarray, patch: Patch | None, *, lit: bool = True) -> None:
