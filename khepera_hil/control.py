@@ -292,6 +292,8 @@ class _GotoLoop:
         self.since_fix = self.lost = self.inside = 0
         self.sent = WheelSpeeds(0, 0)
         self.sightings: list[Point] = []
+        self._sighted: tuple[int, Point | None] = (0, None)
+        """The mean of the first n sightings, (n, mean): worked out again only when one comes."""
         self.mapped = 0
         """Online examples the map had learned when its Figure 4 view was last recorded."""
 
@@ -303,7 +305,7 @@ class _GotoLoop:
             if self.believed is None or r.reason == GotoReason.LOST:
                 return
             self._bring_belief_forward()
-            goal = self.target or _mean_point(self.sightings)
+            goal = self.target or self._sighted_target()
             r.target, r.believed = goal, self.believed
             if goal is None:
                 r.reason, r.detail = GotoReason.NO_TARGET, "the camera does not see the target"
@@ -343,6 +345,12 @@ class _GotoLoop:
         if self.adapter is not None and self.adapter.learned != self.mapped:
             self.steering.record_map(self.recorder)
             self.mapped = self.adapter.learned
+
+    def _sighted_target(self) -> Point | None:
+        """Where the camera has seen the target on average (sightings are only ever added)."""
+        if self._sighted[0] != len(self.sightings):
+            self._sighted = (len(self.sightings), _mean_point(self.sightings))
+        return self._sighted[1]
 
     def _confirms_arrival(self) -> bool:
         """Whether a dead-reckoned arrival is checked with a fix first (adaptive runs do)."""

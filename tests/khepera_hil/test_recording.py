@@ -599,3 +599,13 @@ def test_an_outline_is_closed_exactly_when_numpy_would_call_its_ends_apart():
                 assert _close(a, b) == bool(np.allclose(a, b)), (a, b)
     square = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], float)
     assert len(closed(square)) == 5 and len(closed(closed(square))) == 5
+
+
+def test_compaction_runs_the_bundled_rerun_binary_unless_another_is_named(monkeypatch):
+    from khepera_hil.recording.compact import rerun_command
+
+    monkeypatch.delenv("RERUN_CLI_PATH", raising=False)
+    binary = Path(rerun_command()[0])
+    assert binary.parent.name == "rerun_cli" and os.access(binary, os.X_OK)
+    monkeypatch.setenv("RERUN_CLI_PATH", str(binary))  # the wrapper honours it
+    assert rerun_command() == [sys.executable, "-m", "rerun_cli"]
