@@ -26,6 +26,7 @@ import re
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import cache
 
 from drivers import protocol
 from drivers.errors import (
@@ -155,9 +156,8 @@ class Exchange:
         return values, text
 
     def _next_check(self, letter: str) -> str:
-        pair = SPEED_CHECKS if letter == "D" else [c for c in CHECK_LETTERS if c != letter][:2]
         self._checks += 1
-        return pair[self._checks % 2]
+        return _check_pair(letter)[self._checks % 2]
 
     def _encode(self, letter: str) -> bytes:
         args = (0,) if letter == "I" else ()
@@ -276,6 +276,15 @@ def decode(raw: bytes, text: str, letter: str) -> protocol.Values:
         raise AttemptFailed(CommandRefused, f"robot refused: {text!r}", raw) from None
     except protocol.ProtocolError as e:
         raise AttemptFailed(BadReply, f"garbage reply: {e.message}", raw) from None
+
+
+@cache
+def _check_pair(letter: str) -> tuple[str, str]:
+    """The two check commands a command of ``letter`` alternates between."""
+    if letter == "D":
+        return SPEED_CHECKS[0], SPEED_CHECKS[1]
+    first, second = [c for c in CHECK_LETTERS if c != letter][:2]
+    return first, second
 
 
 def _answers(lines: list[bytes], letters: tuple[str, ...]) -> bool:

@@ -76,12 +76,15 @@ class LineReader:
                 return line
 
     def fill(self) -> bool:
-        """Read what arrives within one blocking read into the buffer; True if anything came."""
-        data = self.port.read(1)
+        """Read what arrives within one blocking read into the buffer; True if anything came.
+
+        What has arrived already is taken in one read (an in-process port has the whole reply
+        by then); only an empty buffer waits for the first byte."""
+        waiting = self.port.in_waiting
+        data = self.port.read(waiting) if waiting else self.port.read(1)
         if not data:
             return False
-        waiting = self.port.in_waiting
-        if waiting:
+        if not waiting and (waiting := self.port.in_waiting):
             data += self.port.read(waiting)
         self._traffic("RX", data)
         self._rx += data
