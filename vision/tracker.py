@@ -6,8 +6,9 @@ mapped onto the plane of the marker, ``robot_height_mm`` above the floor, so the
 robot's floor position, free of parallax. In tracking mode the tracker looks in small regions
 around where the markers were and falls back to the whole frame only when it must: the robot
 is not where it was, a corner marker moved, or a marker vanished that the robot does not cover.
-A target whose region shows what it showed when the target was found there is not looked for
-again: it has not moved.
+A floor marker (the target, a corner marker) whose region shows what it showed when the marker
+was found there is not looked for again: it has not moved (a corner marker's corners are still
+refined afresh in every frame it is checked, for the floor mapping's average).
 """
 
 from __future__ import annotations
@@ -48,8 +49,12 @@ closed-loop step in 140, and found by the whole-frame search that follows."""
 UNCHANGED_LEVELS = 40
 UNCHANGED_SHARE = 0.002
 """A region where at most this share of the pixels differ by more than UNCHANGED_LEVELS grey
-levels from when the target was found there shows the target where it was (see
-``Tracker._target_unchanged``)."""
+levels from when a floor marker was found there shows the marker where it was (see
+``Tracker._unchanged``)."""
+PLACED_TOL_PX = 1.0
+"""A corner marker that a half-resolution look finds within this of where it was (its centre,
+in full-resolution pixels) is taken to be there: its corners are refined from where they were,
+not searched for again."""
 _SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_MAX_ITER + cv2.TERM_CRITERIA_EPS, 30, 0.01)
 
 
@@ -135,8 +140,10 @@ class Tracker:
         self._corner_px: dict[int, np.ndarray] = {}
         self._frames = 0
         self._seen_whole = self._every_marker()  # what the last full-resolution search found
-        self._target_ref: tuple[Roi, np.ndarray] | None = None  # region, grey, last found
-        self._kept: np.ndarray | None = None  # the target's corners the region was kept for
+        self._refs: dict[int, tuple[Roi, np.ndarray]] = {}  # floor marker: region, grey when found
+        self._carried: set[int] = (
+            set()
+        )  # floor markers this frame not searched for (see _unchanged)
         self._target_floor: tuple[FloorMapping, np.ndarray, Point] | None = None
 
     @property
@@ -155,7 +162,7 @@ class Tracker:
         self._filter.reset()
         self._robot_px.clear()
         self._target_px = None
-        self._target_ref = None
+        self._refs.clear()
         self._corner_px.clear()
         self._seen_whole = self._every_marker()
         self.detections = Detections()
@@ -166,7 +173,7 @@ class Tracker:
         self._filter.reset()
         self._robot_px.clear()
         self._target_px = None
-        self._target_ref = None
+        self._refs.pop(self.layout.target_id, None)
         self._seen_whole = self._every_marker()
 
     def _every_marker(self) -> set[int]:
@@ -195,7 +202,7 @@ class Tracker:
             return Observation(t_s, None, None, TrackingStatus.NO_CALIBRATION, detail, index)
         self.detections = self._detect(image)
         obs = self._observe(t_s, index, size)
-        self._remember_target(image)
+        self._remember(image)
         return obs
 
     # ------------------------------------------------------------ detection
@@ -204,50 +211,62 @@ class Tracker:
         """Search the regions around the markers' last positions; the whole frame when they
         will not do (see :meth:`_regions_do`)."""
         self._frames += 1
+        self._carried = set()
         if self._tracking():
             searches = self._rois(image.shape)
-            looks = [s for s in searches if not self._target_unchanged(image, s)]
+            looks = [s for s in searches if not self._unchanged(image, s)]
+            self._carried = {i for i, _ in searches} - {i for i, _ in looks}
             large = _diagonal(self._robot_px[-1]) >= detection.TRACKING_MIN_DIAGONAL_PX
-            found = self._refined(image, self._detect_in(image, looks, tracking=large))
-            if len(looks) < len(searches):  # the target is where it was: its corners as they were
-                assert self._target_px is not None
-                ids, corners = detection.dedupe(
-                    [self.layout.target_id, *found.ids], [self._target_px, *found.corners]
-                )
-                found = Detections(ids, corners, tuple(roi for _, roi in searches), False)
+            found = self._with_carried(self._detect_in(image, looks, tracking=large), corners=True)
+            found = self._with_carried(self._refined(image, found), corners=False)
+            found = Detections(found.ids, found.corners, tuple(roi for _, roi in searches), False)
             if self._regions_do(found, searches):
                 self._since_full += 1
                 return found
+            self._carried = set()
         self._since_full = 0
         return self._refined(image, self._search_whole(image))
 
-    def _target_unchanged(self, image: np.ndarray, search: tuple[int, Roi]) -> bool:
-        """Whether ``search`` is the target's and its region shows what it showed when the
-        target was last found there (up to sensor noise): then it has not moved, and need not
-        be looked for again. A change of more than UNCHANGED_LEVELS grey levels in more than
-        UNCHANGED_SHARE of the region's pixels (a marker moved by about a fifth of a pixel, a hand,
-        the robot, a change of light) is a change."""
-        marker_id, roi = search
-        if marker_id != self.layout.target_id or self._target_ref is None:
+    def _with_carried(self, found: Detections, *, corners: bool) -> Detections:
+        """``found`` with the carried corner markers (``corners``: to be refined afresh) or the
+        carried target (as it was) added, where they were."""
+        carried = [
+            (i, self._target_px if i == self.layout.target_id else self._corner_px[i])
+            for i in sorted(self._carried)
+            if (i != self.layout.target_id) == corners
+        ]
+        if not carried:
+            return found
+        ids, pts = detection.dedupe(
+            [*found.ids, *(i for i, _ in carried)], [*found.corners, *(c for _, c in carried)]
+        )
+        return Detections(ids, pts, found.rois, found.full_frame)
+
+    def _unchanged(self, image: np.ndarray, search: tuple[int, Roi]) -> bool:
+        """Whether ``search`` is a floor marker's and the region it was last found in shows what
+        it showed then (up to sensor noise): then it has not moved, and need not be looked for
+        again. A change of more than UNCHANGED_LEVELS grey levels in more than UNCHANGED_SHARE of
+        the region's pixels (a marker moved by about a fifth of a pixel, a hand, the robot, a
+        bumped camera, a change of light) is a change."""
+        ref = self._refs.get(search[0])
+        if ref is None or search[0] == self.layout.robot_id:
             return False
-        ref_roi, ref = self._target_ref
-        if ref_roi != roi:
-            return False
-        d = cv2.absdiff(detection.grey(image, roi), ref)
+        roi, grey = ref
+        d = cv2.absdiff(detection.grey(image, roi), grey)
         _, changed = cv2.threshold(d, UNCHANGED_LEVELS, 255, cv2.THRESH_BINARY)
         return cv2.countNonZero(changed) <= UNCHANGED_SHARE * d.size
 
-    def _remember_target(self, image: np.ndarray) -> None:
-        """Keep the target's region as this frame shows it when the target was found in it
-        (see :meth:`_target_unchanged`)."""
-        found = self.detections.of(self.layout.target_id)
-        if len(found) != 1 or self._target_px is None:
-            self._target_ref = None
-            return
-        roi = self._floor_box(self._target_px, image.shape)
-        if self._target_ref is None or self._target_ref[0] != roi or found[0] is not self._kept:
-            self._target_ref = (roi, detection.grey(image, roi).copy())
-            self._kept = found[0]
+    def _remember(self, image: np.ndarray) -> None:
+        """Keep the region of each floor marker found (searched for) in this frame as this
+        frame shows it (see :meth:`_unchanged`); forget the target's when it was not found."""
+        det = self.detections
+        if len(det.of(self.layout.target_id)) != 1 or self._target_px is None:
+            self._refs.pop(self.layout.target_id, None)
+        for i, corners in zip(det.ids, det.corners, strict=True):
+            if i == self.layout.robot_id or i in self._carried or len(det.of(i)) != 1:
+                continue
+            roi = self._floor_box(corners, image.shape)
+            self._refs[i] = (roi, detection.grey(image, roi).copy())
 
     def _regions_do(self, found: Detections, searches: list[tuple[int, Roi]]) -> bool:
         """The robot found in its region, no corner marker moved (a bumped camera), and every
@@ -315,16 +334,32 @@ class Tracker:
             coarse = detection.detections(corners, ids, (0, 0), True)
             if self._seen_whole | {self.layout.robot_id} <= set(coarse.ids):
                 h, w = grey.shape
+                placed = self._placed(coarse)
                 rois = [
                     (i, detection.box(2 * c.mean(axis=0) + 0.5, 2.4 * detection.extent(c), w, h))
                     for i, c in zip(coarse.ids, coarse.corners, strict=True)
+                    if i not in placed
                 ]
                 fine = self._detect_in(image, rois)
-                if sorted(fine.ids) == sorted(coarse.ids):
-                    return Detections(fine.ids, fine.corners, (), True)
+                if sorted(fine.ids) == sorted(i for i, _ in rois):
+                    self._carried = set(placed)
+                    ids = (*fine.ids, *placed)
+                    return Detections(ids, (*fine.corners, *placed.values()), (), True)
         found = self._detect_in(image, None)
         self._seen_whole = set(found.ids)
         return found
+
+    def _placed(self, coarse: Detections) -> dict[int, np.ndarray]:
+        """The corner markers a half-resolution look found where they were (see PLACED_TOL_PX),
+        with their last corners (refined afresh after)."""
+        out = {}
+        for i, c in zip(coarse.ids, coarse.corners, strict=True):
+            last = self._corner_px.get(i)
+            if last is not None and len(coarse.of(i)) == 1:
+                shift = np.linalg.norm(2 * c.mean(axis=0) + 0.5 - last.mean(axis=0))
+                if shift <= PLACED_TOL_PX:
+                    out[i] = last
+        return out
 
     def _detect_in(
         self, image: np.ndarray, searches: list[tuple[int, Roi]] | None, *, tracking: bool = False

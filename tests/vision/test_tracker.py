@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import cv2
@@ -23,6 +24,7 @@ from tests.support.tracker_scenes import (
     random_poses,
 )
 from vision import tracker as tracker_module
+from vision.calibration import corner_floor_points
 from vision.detection import Detections
 from vision.tracker import PoseFilter, Tracker
 
@@ -370,13 +372,50 @@ def test_a_target_that_stays_put_is_not_looked_for_again_until_it_moves():
         assert obs.ok and obs.target.distance_to(target) < 1.0
         assert not tracker.detections.full_frame
         assert np.array_equal(tracker.detections.of(LAYOUT.target_id)[0], found)  # as it was
-    assert len(looked) == len(poses) - 1  # one corner marker a frame, never the target
+    assert not looked  # never the target (nor the corner markers, unchanged: see below)
     for i, moved in enumerate([Point(702.0, 500.0), Point(702.0, 500.0)], 12):
         o = tracker.track(frame(cam.render(poses[-1], moved), i))
         assert o.target.distance_to(moved) < 1.0  # moved 2 mm: looked for and found there
-    assert len(looked) == len(poses) + 2  # the target once, then kept again
+    assert len(looked) == 1  # the target once, then kept again
     cover(image := cam.render(poses[-1], moved), cam, moved, 15.0)  # a hand over half of it
     assert tracker.track(frame(image, 14)).target is None
+
+
+def test_a_corner_marker_where_it_was_is_refined_afresh_not_searched_for_again():
+    cam = camera()
+    tracker = Tracker(LAYOUT, intrinsics_of(cam))
+    poses = drive(13)
+    assert tracker.track(frame(cam.render(poses[0], None), 0)).ok
+    counts = dict(tracker.calibrator._count)
+    floor = tracker._floor_detector
+    looked = []
+
+    class Counting:  # the floor markers' detector, counting the regions it is given
+        def detectMarkers(self, image):
+            looked.append(image.shape)
+            return floor.detectMarkers(image)
+
+        def setDetectorParameters(self, params):
+            floor.setDetectorParameters(params)
+
+    tracker._floor_detector = Counting()
+    truth = {i: cam.project(c) for i, c in corner_floor_points(LAYOUT).items()}
+    seen: dict[int, list[np.ndarray]] = {i: [] for i in LAYOUT.corner_ids}
+    for i, p in enumerate(poses[1:], 1):
+        assert tracker.track(frame(cam.render(p, None), i)).ok
+        assert not tracker.detections.full_frame
+        (checked,) = set(tracker.detections.ids) & set(LAYOUT.corner_ids)
+        corners = tracker.detections.of(checked)[0]
+        assert np.abs(corners - truth[checked]).max() < 0.5  # refined in this frame
+        seen[checked].append(corners)
+    assert not looked  # the regions did not change: no marker searched for
+    for i in LAYOUT.corner_ids:  # each checked 3 times, a fresh sample each time for the mapping
+        assert tracker.calibrator._count[i] == counts[i] + 3
+        assert not any(np.array_equal(a, b) for a, b in itertools.pairwise(seen[i]))
+    # a camera bumped by 4 px changes the region: the marker searched for, the move found
+    image = np.roll(cam.render(poses[-1], None), (3, 3), axis=(0, 1))
+    tracker.track(frame(image, 13))
+    assert looked and tracker.detections.full_frame
 
 
 def test_a_target_put_down_later_is_found_by_a_periodic_whole_frame_search():
