@@ -236,6 +236,14 @@ class ExtendedKohonenMap:
         """Fan-out weights, (rows*cols, out_dim), in output units (a copy)."""
         return self._fan_out * self._out_scale + self._out_offset
 
+    def neuron(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """Neuron ``k``'s fan-in and fan-out in their units: the same values as row ``k`` of
+        :attr:`fan_in` and :attr:`fan_out`, without scaling the whole map (a step asks for one
+        neuron's weights several times)."""
+        w_in = self._fan_in[k] * self._in_scale + self._in_offset
+        w_out = self._fan_out[k] * self._out_scale + self._out_offset
+        return w_in, w_out
+
     @property
     def scales(self) -> dict[str, np.ndarray]:
         """The normalisation: ``(value - offset) / scale`` per input and output component."""

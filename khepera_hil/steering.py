@@ -141,7 +141,7 @@ class EkmSteering:
         winner = int(
             self.ekm.winner_backward(np.array(query), order=self.order, tol=self.tol, among=among)
         )
-        left, right = (float(v) for v in self.ekm.fan_in[winner])
+        left, right = (float(v) for v in self.ekm.neuron(winner)[0])
         theta, delta = (float(v) for v in fan_out[winner])
         return Decision(left, right, query, winner, (theta, delta))
 
@@ -160,7 +160,8 @@ class EkmSteering:
     def record_decision(self, log: RunLog, decision: Decision) -> None:
         """The winner neuron, its weights and the query."""
         if decision.winner is not None:
-            log.log_ekm_decision(decision.winner, self.ekm.fan_in, self.ekm.fan_out, decision.query)
+            w_in, w_out = self.ekm.neuron(decision.winner)
+            log.log_ekm_decision(decision.winner, w_in, w_out, decision.query)
 
 
 @dataclass

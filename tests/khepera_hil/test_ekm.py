@@ -165,6 +165,13 @@ def test_bad_order_and_tol_are_refused():
             ekm.backward((0.0, 1.0), order=(0, 1), tol=tol)
 
 
+def test_a_neurons_weights_are_its_rows_of_the_whole_map_bit_for_bit(trained):
+    ekm, _, _ = trained
+    for k in range(ekm.size):
+        w_in, w_out = ekm.neuron(k)
+        assert np.array_equal(w_in, ekm.fan_in[k]) and np.array_equal(w_out, ekm.fan_out[k])
+
+
 def test_shapes_single_and_batch(trained):
     ekm, X, _ = trained
     assert ekm.forward(X[0]).shape == (2,)
