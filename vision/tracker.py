@@ -230,15 +230,14 @@ class Tracker:
     def _with_carried(self, found: Detections, *, corners: bool) -> Detections:
         """``found`` with the carried corner markers (``corners``: to be refined afresh) or the
         carried target (as it was) added, where they were."""
-        carried = [
-            (i, self._target_px if i == self.layout.target_id else self._corner_px[i])
-            for i in sorted(self._carried)
-            if (i != self.layout.target_id) == corners
-        ]
+        last = {**self._corner_px}
+        if self._target_px is not None:
+            last[self.layout.target_id] = self._target_px
+        carried = [i for i in sorted(self._carried) if (i != self.layout.target_id) == corners]
         if not carried:
             return found
         ids, pts = detection.dedupe(
-            [*found.ids, *(i for i, _ in carried)], [*found.corners, *(c for _, c in carried)]
+            [*found.ids, *carried], [*found.corners, *(last[i] for i in carried)]
         )
         return Detections(ids, pts, found.rois, found.full_frame)
 
@@ -343,8 +342,8 @@ class Tracker:
                 fine = self._detect_in(image, rois)
                 if sorted(fine.ids) == sorted(i for i, _ in rois):
                     self._carried = set(placed)
-                    ids = (*fine.ids, *placed)
-                    return Detections(ids, (*fine.corners, *placed.values()), (), True)
+                    kept = (*fine.ids, *placed)
+                    return Detections(kept, (*fine.corners, *placed.values()), (), True)
         found = self._detect_in(image, None)
         self._seen_whole = set(found.ids)
         return found
