@@ -4,7 +4,9 @@ Each example picks a wheel-speed pair uniformly from the allowed integers, appli
 ``dt``, stops, and measures from two camera observations of the robot at rest the heading
 change ``theta`` and the chord ``delta`` travelled by the axle mid-point. "At rest" means a frame
 exposed after the wheels report standing still (``E`` reads 0) and a short settle: a camera's
-latency and the motors' lag then cannot leak one speed pair into the next example. ``dt_s`` is
+latency and the motors' lag then cannot leak one speed pair into the next example. Each fix is
+the mean of a few such frames, since a real camera's noise (sensor, JPEG) differs frame to frame.
+``dt_s`` is
 the time from the speed command to the stop command, as the clock measured it. Near a wall the
 robot turns toward the arena's centre and drives back, and in front of an obstacle (proximity)
 it reverses; those moves are not examples. Each row is appended and flushed as soon as it is
@@ -17,14 +19,15 @@ import contextlib
 import logging
 import re
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import ClassVar
 
 import numpy as np
 
 from khepera_hil.clock import realtime_priority
 from khepera_hil.control import displacement, stop_safely
 from khepera_hil.dataset import DatasetWriter, Example
-from khepera_hil.robot import Observation, Point, Pose, Robot, WheelSpeeds
+from khepera_hil.robot import Observation, Point, Pose, Robot, WheelSpeeds, wrap_angle
 
 log = logging.getLogger(__name__)
 
@@ -58,10 +61,18 @@ class CollectConfig:
     """After the wheels report standing still, frames exposed this much later show it at rest."""
     rest_timeout_s: float = 2.0
     """Longest wait for the wheels to report standing still after a stop."""
+    MAX_REST_FRAMES: ClassVar[int] = 30
+    rest_frames: int = 3
+    """Frames of the robot at rest averaged into each fix (about 0.1 s at 30 fps): a lab
+    camera's heading noise differs frame to frame and three frames cut it by half."""
 
     def __post_init__(self) -> None:
         if self.n < 0 or self.dt_s <= 0 or self.margin_mm < 0:
             raise ValueError("n must be >= 0, dt positive and the wall margin >= 0")
+        if not 1 <= self.rest_frames <= self.MAX_REST_FRAMES:
+            raise ValueError(
+                f"rest frames must be 1..{self.MAX_REST_FRAMES}; got {self.rest_frames}"
+            )
         w, h = self.arena_mm
         if min(w, h) <= 2 * self.margin_mm:
             raise ValueError(
@@ -205,22 +216,33 @@ class _Eye:
     before looking, rather than reading frame after frame that still shows the robot moving."""
 
     MAX_STALE = 30  # frames exposed before the rest, read while waiting for a fresh one
+    POLL_S = 0.01
 
     def __init__(self, robot: Robot, config: CollectConfig, stats: CollectStats) -> None:
         self.robot, self.c, self.stats = robot, config, stats
         self.age_s = 0.0
 
     def at_rest(self) -> Observation:
-        """The robot stopped, and the first frame exposed after it stood still (the robot
-        may be missing from it)."""
+        """The robot stopped, and the next ``rest_frames`` frames exposed after it
+        stood still, as their median (not OK if the robot is missing from all of them)."""
         clock = self.robot.clock
         rest = self._wait_for_rest() + self.c.settle_s
         clock.sleep(max(0.0, rest + self.age_s - clock.now()))
+        frames = [self._exposed_after(rest)]
+        while len(frames) < self.c.rest_frames:
+            frames.append(self._exposed_after(frames[-1].t_s, strictly=True))
+        return median_fix(frames)
+
+    def _exposed_after(self, t_s: float, *, strictly: bool = False) -> Observation:
+        """The next frame exposed at or after ``t_s`` (after it, if ``strictly``)."""
+        clock = self.robot.clock
         for _ in range(self.MAX_STALE):
             obs = self.robot.observe()
             self.age_s = max(0.0, clock.now() - obs.t_s)
-            if obs.t_s >= rest:
+            if obs.t_s > t_s or (obs.t_s == t_s and not strictly):
                 return obs
+            if obs.t_s == t_s:  # a camera that exposes on demand: let its next frame be later
+                clock.sleep(self.POLL_S)
         raise CollectError(f"no frame exposed after the robot stopped in {self.MAX_STALE}")
 
     def moving(self) -> Observation:
@@ -245,6 +267,21 @@ class _Eye:
                 )
             clock.sleep(0.01)
         return clock.now()
+
+
+def median_fix(frames: list[Observation]) -> Observation:
+    """One fix from frames of a robot at rest: the median position and heading of those that
+    saw it (one frame misread through a JPEG block does not move it), at their median exposure
+    time; the last frame if none did."""
+    seen = [o for o in frames if o.ok]
+    if len(seen) <= 1:
+        return seen[0] if seen else frames[-1]
+    poses = np.array([(o.robot.x_mm, o.robot.y_mm, o.robot.theta_rad) for o in seen])  # type: ignore[union-attr]
+    first = poses[0, 2]
+    turn = np.median(np.angle(np.exp(1j * (poses[:, 2] - first))))  # headings about the first
+    x, y = np.median(poses[:, :2], axis=0)
+    pose = Pose(float(x), float(y), wrap_angle(float(first + turn)))
+    return replace(seen[-1], t_s=float(np.median([o.t_s for o in seen])), robot=pose)
 
 
 def _wall_distance_mm(pose: Pose, arena_mm: tuple[float, float]) -> float:

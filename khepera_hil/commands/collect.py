@@ -7,7 +7,8 @@ import json
 import sys
 from typing import Any
 
-from khepera_hil.commands._argtypes import nonnegative_int, positive_float, step_seconds
+from khepera_hil.collect import CollectConfig
+from khepera_hil.commands._argtypes import nonnegative_int, positive_float, ranged, step_seconds
 from khepera_hil.commands._options import add_robot_args
 
 
@@ -41,6 +42,17 @@ def register(subparsers: Any) -> None:
         default=100.0,
         help="distance from the walls that triggers a move back to the centre, mm (100)",
     )
+    p.add_argument(
+        "--rest-frames",
+        type=rest_frames_arg,
+        default=CollectConfig.rest_frames,
+        metavar="N",
+        help=(
+            "frames of the robot at rest whose median is each camera fix: a lab camera's noise "
+            "differs frame to frame; each frame costs a frame period "
+            f"({CollectConfig.rest_frames})"
+        ),
+    )
     add_robot_args(p)
     p.add_argument(
         "--json",
@@ -48,6 +60,11 @@ def register(subparsers: Any) -> None:
         help='print {"dataset", "examples", "new", "discarded", "recoveries"} as JSON',
     )
     p.set_defaults(func=run, parser=p)
+
+
+rest_frames_arg = ranged(
+    int, lambda v: 1 <= v <= CollectConfig.MAX_REST_FRAMES, f"1..{CollectConfig.MAX_REST_FRAMES}"
+)
 
 
 def speeds_arg(text: str) -> tuple[int, int]:
@@ -82,7 +99,13 @@ def run(args: argparse.Namespace) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     provenance = {
         **robot_description(args),
-        "collect": {"n": args.n, "speeds": list(args.speeds), "dt_s": args.dt, "seed": args.seed},
+        "collect": {
+            "n": args.n,
+            "speeds": list(args.speeds),
+            "dt_s": args.dt,
+            "seed": args.seed,
+            "rest_frames": args.rest_frames,
+        },
     }
     writer = DatasetWriter(out, resume=args.resume, metadata=provenance)
     with open_robot(args, "collect") as robot, writer:
@@ -93,6 +116,7 @@ def run(args: argparse.Namespace) -> int:
             arena_mm=robot.arena_mm,
             margin_mm=args.margin,
             seed=args.seed,
+            rest_frames=args.rest_frames,
         )
         start = writer.count
         with Progress("collected", total=config.n, unit="example") as bar:

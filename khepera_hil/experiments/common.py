@@ -184,12 +184,10 @@ def collect_and_train(
     rig = emulated(world, config, name=name)
     with rig, DatasetWriter(data, overwrite=True) as writer:
         arena = (world.arena_w_mm, world.arena_h_mm)
-        stats = collect(
-            rig,
-            writer,
-            CollectConfig(n=config.examples, arena_mm=arena, seed=config.seed),
-            progress=lambda done, total, _s: report(done, total),
-        )
+        plan = CollectConfig(n=config.examples, arena_mm=arena, seed=config.seed)
+        if rig.world.config.realism.ideal:  # frames at rest differ by sensor noise alone
+            plan = replace(plan, rest_frames=1)
+        stats = collect(rig, writer, plan, progress=lambda done, total, _s: report(done, total))
     t1 = time.perf_counter()
     X, Y = read_examples(data)
     side = config.map_size

@@ -10,11 +10,11 @@ import sys
 import numpy as np
 import pytest
 
-from khepera_hil.collect import CollectConfig, CollectError, collect, parse_speeds
+from khepera_hil.collect import CollectConfig, CollectError, collect, median_fix, parse_speeds
 from khepera_hil.commands import collect as collect_command
 from khepera_hil.control import AnalyticSteering
 from khepera_hil.dataset import DatasetWriter, Example, read_examples
-from khepera_hil.robot import LinkError, Pose, WheelSpeeds
+from khepera_hil.robot import LinkError, Observation, Pose, TrackingStatus, WheelSpeeds, wrap_angle
 from tests.support.command_runner import run_command
 from tests.support.kinematic_robot import KinematicRobot
 
@@ -51,9 +51,52 @@ def test_examples_measure_what_the_speeds_do_and_the_robot_stays_in(tmp_path):
 def test_frames_without_the_robot_are_discarded_and_counted(tmp_path):
     robot = KinematicRobot(lost_steps=frozenset({3, 4, 9}), seed=2)
     with DatasetWriter(tmp_path / "d.csv") as writer:
-        stats = collect(robot, writer, CollectConfig(n=20, seed=2))
+        stats = collect(robot, writer, CollectConfig(n=20, seed=2, rest_frames=1))
     assert stats.recorded == 20 and stats.discarded == 3
     assert len(read_examples(tmp_path / "d.csv")[0]) == 20
+
+
+def test_a_fix_of_several_frames_survives_one_without_the_robot(tmp_path):
+    robot = KinematicRobot(lost_steps=frozenset({3, 9, 30}), seed=2)
+    with DatasetWriter(tmp_path / "d.csv") as writer:
+        stats = collect(robot, writer, CollectConfig(n=20, seed=2, rest_frames=3))
+    assert stats.recorded == 20 and stats.discarded == 0
+
+
+def test_a_fix_of_three_frames_halves_the_examples_camera_noise(tmp_path):
+    """The median of three frames at rest: the heading and distance errors against the
+    kinematics shrink by about sqrt(3 * 0.74), the median's efficiency on Gaussian noise."""
+    errors = {}
+    for frames in (1, 3):
+        path = tmp_path / f"d{frames}.csv"
+        config = CollectConfig(n=300, seed=1, rest_frames=frames)
+        collect_watching(KinematicRobot(seed=1), path, config)
+        X, Y = read_examples(path)
+        expected = np.array([AnalyticSteering().kinematics(left, right) for left, right in X])
+        errors[frames] = (Y - expected).std(axis=0)
+    ratio = errors[3] / errors[1]
+    assert (ratio < 0.8).all() and (ratio > 0.5).all()
+
+
+def test_a_fix_is_the_median_of_its_frames_across_the_heading_wrap():
+    def seen(t_s, x_mm, theta_rad):
+        return Observation(t_s, Pose(x_mm, 100.0, theta_rad), None, TrackingStatus.OK)
+
+    frames = [seen(1.0, 10.0, 3.13), seen(1.1, 11.0, -3.14), seen(1.2, 50.0, 2.0)]
+    fix = median_fix(frames)
+    assert fix.ok and fix.t_s == 1.1 and fix.robot is not None
+    assert fix.robot.x_mm == 11.0 and fix.robot.y_mm == 100.0
+    assert abs(wrap_angle(fix.robot.theta_rad - 3.13)) < 1e-9  # 2.0 and -3.14 bracket it
+    lost = Observation(1.3, None, None, TrackingStatus.NOT_SEEN, "hidden")
+    assert median_fix([lost, frames[0]]) == frames[0]
+    assert median_fix([frames[0], lost]).robot == frames[0].robot
+    assert median_fix([lost, lost]) is lost
+
+
+def test_rest_frames_are_bounded():
+    for bad in (0, CollectConfig.MAX_REST_FRAMES + 1):
+        with pytest.raises(ValueError, match="rest frames"):
+            CollectConfig(rest_frames=bad)
 
 
 def test_robot_lost_for_good_stops_collection(tmp_path):
@@ -179,3 +222,26 @@ def test_the_collect_command_json_is_alone_on_stdout_and_progress_is_plain_lines
     assert (report["dataset"], report["examples"], report["new"]) == (str(out), 5, 5)
     assert len(out.read_text().splitlines()) == 6
     assert "\r" not in run.stderr and "collected: 5/5 example (100%)" in run.stderr
+
+
+@pytest.mark.parametrize("bad", ["0", "31", "two"])
+def test_a_wrong_rest_frames_option_is_a_usage_error_naming_it(bad, capsys):
+    argv = ["collect", "--emulator", "--out", "unused.csv", "--rest-frames", bad]
+    with pytest.raises(SystemExit) as stop:
+        run_command(collect_command, argv)
+    assert stop.value.code == 2 and "--rest-frames" in capsys.readouterr().err
+
+
+def test_the_rest_frames_option_reaches_the_collection_and_its_provenance(tmp_path, monkeypatch):
+    import khepera_hil.collect as collect_module
+    from khepera_hil.dataset import read_metadata
+
+    seen = []
+    real = collect_module.collect
+    monkeypatch.setattr(
+        collect_module, "collect", lambda *a, **k: (seen.append(a[2].rest_frames), real(*a, **k))[1]
+    )
+    out = tmp_path / "d.csv"
+    argv = ["collect", "--emulator", "--camera-size", "640x480", "--no-record", "--n", "2"]
+    assert run_command(collect_command, [*argv, "--out", str(out), "--rest-frames", "5"]) == 0
+    assert seen == [5] and read_metadata(out)["collect"]["rest_frames"] == 5
