@@ -141,7 +141,9 @@ def _by_pair(X: np.ndarray, Y: np.ndarray) -> dict[tuple[int, int], tuple[float,
     return out
 
 
-def run(rig: Rig, path: Path, n: int, seed: int, timing: Timing | None = None) -> float:
+def run(
+    rig: Rig, path: Path, n: int, seed: int, rest_frames: int, timing: Timing | None = None
+) -> float:
     t0 = time.perf_counter()
     original = collect_module._run_for
     if timing is not None:
@@ -153,7 +155,10 @@ def run(rig: Rig, path: Path, n: int, seed: int, timing: Timing | None = None) -
         collect_module._run_for = run_for  # type: ignore[assignment]
     try:
         with rig, DatasetWriter(path) as writer:
-            collect(rig, writer, CollectConfig(n=n, speeds=(3, 4), seed=seed, obstacle_proximity=0))
+            plan = CollectConfig(
+                n=n, speeds=(3, 4), seed=seed, obstacle_proximity=0, rest_frames=rest_frames
+            )
+            collect(rig, writer, plan)
     finally:
         collect_module._run_for = original
     return time.perf_counter() - t0
@@ -196,6 +201,17 @@ def main() -> int:
     p.add_argument("--speed-noise", type=float, default=0.0)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--emulator", choices=("process", "thread"), default="process")
+    p.add_argument(
+        "--rest-frames",
+        type=int,
+        default=CollectConfig.rest_frames,
+        help="frames averaged per fix, on both paths (collect's default)",
+    )
+    p.add_argument(
+        "--rehearsal-only",
+        action="store_true",
+        help="only the two simulated-time collections (the floor and lab), no wall clock",
+    )
     args = p.parse_args()
     timing = Timing()
     _stamp_writes(timing)
@@ -211,6 +227,8 @@ def main() -> int:
         sim_s = run(emulated_rig(world, seed=args.seed, camera_config=camera), sim_csv, **_n(args))
         lab_sim = emulated_rig(world, seed=args.seed, camera_config=camera, realism=PRESETS["lab"])
         run(lab_sim, rehearsal_csv, **_n(args))
+        if args.rehearsal_only:
+            return _print_rehearsal(args, spreads(sim_csv), spreads(rehearsal_csv), sim_s)
         timing.host.clear()
         timing.write_s.clear()
         if args.emulator == "thread":
@@ -258,17 +276,42 @@ def main() -> int:
             f"{sd:6.3f} / {ld:6.3f}          {rd:5.2f}"
         )
     print("the same with lab in simulated time (the rehearsal: lab without the wall clock):")
-    for pair, (st, sd, _) in sim.items():
-        lt, ld, n = rehearsal[pair]
-        print(
-            f"{pair}  {n:3d}  {st * 1e3:6.2f} / {lt * 1e3:6.2f}        {lt / st:5.2f}   "
-            f"{sd:6.3f} / {ld:6.3f}          {ld / sd:5.2f}"
-        )
+    _rehearsal_table(sim, rehearsal)
     verdict = "met" if worst <= TARGET_RATIO else "NOT met"
     print(f"worst ratio {worst:.2f} (target <= {TARGET_RATIO}): {verdict}")
     per_dt = max(max(real_per_dt[p][0] / sim[p][0], real_per_dt[p][1] / sim[p][1]) for p in sim)
     print(f"with each example scaled by its measured dt_s: worst ratio {per_dt:.2f}")
     _report_timing(timing, X, Y, sim, args.time_scale)
+    return 0
+
+
+Spreads = dict[tuple[int, int], tuple[float, float, int]]
+
+
+def _rehearsal_table(sim: Spreads, rehearsal: Spreads) -> float:
+    """Print the floor against lab in simulated time, per pair; the worst ratio."""
+    worst = 0.0
+    for pair, (st, sd, _) in sim.items():
+        lt, ld, n = rehearsal[pair]
+        worst = max(worst, lt / st, ld / sd)
+        print(
+            f"{pair}  {n:3d}  {st * 1e3:6.2f} / {lt * 1e3:6.2f}        {lt / st:5.2f}   "
+            f"{sd:6.3f} / {ld:6.3f}          {ld / sd:5.2f}"
+        )
+    return worst
+
+
+def _print_rehearsal(
+    args: argparse.Namespace, sim: Spreads, rehearsal: Spreads, sim_s: float
+) -> int:
+    print(
+        f"{args.examples} examples, speeds 3:4, speed noise {args.speed_noise:g}, "
+        f"{args.rest_frames} frames a fix; simulated time only ({sim_s:.0f} s wall for the floor)"
+    )
+    print("pair   n  sd theta none/lab (mrad)  ratio   sd delta none/lab (mm)  ratio")
+    worst = _rehearsal_table(sim, rehearsal)
+    verdict = "met" if worst <= TARGET_RATIO else "NOT met"
+    print(f"worst ratio {worst:.2f} (target <= {TARGET_RATIO}): {verdict}")
     return 0
 
 
@@ -336,7 +379,7 @@ def _report_timing(
 
 
 def _n(args: argparse.Namespace) -> dict[str, int]:
-    return {"n": args.examples, "seed": args.seed}
+    return {"n": args.examples, "seed": args.seed, "rest_frames": args.rest_frames}
 
 
 def _column(path: Path, name: str) -> np.ndarray:
