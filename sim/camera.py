@@ -366,8 +366,8 @@ class SyntheticCamera(FrameSource):
     def _on_canvas(self, moves: np.ndarray, z_mm: float) -> np.ndarray:
         """Floor rigid motions (n, 3, 3) as the canvas homographies they give the plane at
         height z_mm."""
-        to_canvas = self._model.plane_to_canvas(z_mm)
-        return to_canvas @ moves @ np.linalg.inv(to_canvas)
+        m = self._model
+        return m.plane_to_canvas(z_mm) @ moves @ m.canvas_to_plane(z_mm)
 
     def _robot_outline(self, pose: Pose) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Canvas pixels of the body's floor circle, its top circle and the top card's corners."""

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Hashable
 from dataclasses import dataclass, field
 
 import cv2
@@ -85,7 +86,7 @@ class CameraModel:
     map2: np.ndarray
     gain: np.ndarray  # (h, w) float32 lighting on the canvas
     tiles: np.ndarray  # (4, th, tw): canvas x0, x1, y0, y1 each LENS_TILE_PX output tile reads
-    _planes: dict[float, np.ndarray] = field(default_factory=dict, compare=False, repr=False)
+    _planes: dict[Hashable, np.ndarray] = field(default_factory=dict, compare=False, repr=False)
 
     @classmethod
     def build(cls, cfg: CameraConfig, layout: MarkerLayout) -> CameraModel:
@@ -121,6 +122,15 @@ class CameraModel:
             h.flags.writeable = False
         return h
 
+    def canvas_to_plane(self, z_mm: float) -> np.ndarray:
+        """The inverse of :meth:`plane_to_canvas` (kept per height too; do not modify it)."""
+        key = ("inverse", z_mm)
+        h = self._planes.get(key)
+        if h is None:
+            h = self._planes[key] = np.linalg.inv(self.plane_to_canvas(z_mm))
+            h.flags.writeable = False
+        return h
+
     def to_canvas(self, points_mm: np.ndarray, z_mm: float) -> np.ndarray:
         """Points (n, 2) on the plane at height z_mm to canvas pixels (n, 2)."""
         pts = np.asarray(points_mm, dtype=np.float64).reshape(-1, 1, 2)
@@ -135,6 +145,12 @@ class CameraModel:
         y1 = min(h, math.ceil(canvas_pts[:, 1].max() + 2))
         return (x0, y0, x1, y1) if x1 > x0 and y1 > y0 else None
 
+    @functools.cached_property
+    def _spans(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Per tile column the least x0 and greatest x1 of its tiles' reach; per row, y0 and y1."""
+        tx0, tx1, ty0, ty1 = self.tiles
+        return tx0.min(axis=0), tx1.max(axis=0), ty0.min(axis=1), ty1.max(axis=1)
+
     def lens(self, canvas: np.ndarray) -> np.ndarray:
         """The whole canvas seen through the lens: the camera's image."""
         return cv2.remap(
@@ -145,10 +161,18 @@ class CameraModel:
         """The box of image pixels that may see any canvas pixel of ``canvas_roi`` (whole lens
         tiles, so never too small), or None when the image sees none of it."""
         x0, y0, x1, y1 = canvas_roi
-        tx0, tx1, ty0, ty1 = self.tiles
+        # only tile columns (rows) whose reach spans x0..x1 (y0..y1) somewhere can: look there
+        cx0, cx1, ry0, ry1 = self._spans
+        cols = np.flatnonzero((cx1 >= x0) & (cx0 < x1))
+        rows = np.flatnonzero((ry1 >= y0) & (ry0 < y1))
+        if len(cols) == 0 or len(rows) == 0:
+            return None
+        r0, r1, c0, c1 = int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1
+        tx0, tx1, ty0, ty1 = self.tiles[:, r0:r1, c0:c1]
         rows, cols = np.nonzero((tx1 >= x0) & (tx0 < x1) & (ty1 >= y0) & (ty0 < y1))
         if len(rows) == 0:
             return None
+        rows, cols = rows + r0, cols + c0
         h, w = self.map1.shape[:2]
         t = LENS_TILE_PX
         return (

@@ -6,6 +6,7 @@ into arrays so sensor rays and shadow lines are cast against everything at once.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -196,8 +197,17 @@ def _face(o: Obstacle, x: float, y: float) -> tuple[float, float, float]:
 
 def disc_outline(x_mm: float, y_mm: float, r_mm: float, n: int = 48) -> np.ndarray:
     """A closed polygon (n, 2) of ``n`` points around a disc (a post, the body, a lamp)."""
+    cos, sin = _unit_circle(n)
+    return np.column_stack([x_mm + r_mm * cos, y_mm + r_mm * sin])
+
+
+@functools.lru_cache(maxsize=8)
+def _unit_circle(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """cos and sin of n angles evenly around the circle (read only: the camera asks every frame)."""
     a = np.linspace(0.0, math.tau, n, endpoint=False)
-    return np.column_stack([x_mm + r_mm * np.cos(a), y_mm + r_mm * np.sin(a)])
+    cos, sin = np.cos(a), np.sin(a)
+    cos.flags.writeable = sin.flags.writeable = False
+    return cos, sin
 
 
 class Scene:
