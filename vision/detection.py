@@ -146,7 +146,8 @@ def overlap(a: Roi, b: Roi) -> bool:
     return a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]
 
 
-def box(centre: np.ndarray, half: float, w: int, h: int) -> Roi:
+def box(centre: Sequence[float] | np.ndarray, half: float, w: int, h: int) -> Roi:
+    """The region within ``half`` pixels of ``centre`` (at least 12), inside a w x h image."""
     half = max(half, 12.0)
     x0, y0 = int(max(0, centre[0] - half)), int(max(0, centre[1] - half))
     x1, y1 = int(min(w, centre[0] + half + 1)), int(min(h, centre[1] + half + 1))

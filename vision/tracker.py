@@ -395,12 +395,14 @@ class Tracker:
         """(marker id, region) to search: the robot (where its motion takes it), the target, and
         one corner marker per frame in turn, each of which must turn up there."""
         h, w = shape[:2]
-        last = self._robot_px[-1]
-        side = float(np.linalg.norm(last[0] - last[2]))
-        centre = last.mean(axis=0)
-        motion = centre - self._robot_px[0].mean(axis=0) if len(self._robot_px) == 2 else 0.0
-        reach = ROBOT_REACH * side + float(np.linalg.norm(motion))
-        searches = [(self.layout.robot_id, detection.box(centre + motion, reach, w, h))]
+        last = self._robot_px[-1].tolist()  # four corners: plain floats are faster
+        cx, cy = _centre(last)
+        mx = my = 0.0
+        if len(self._robot_px) == 2:
+            px, py = _centre(self._robot_px[0].tolist())
+            mx, my = cx - px, cy - py
+        reach = ROBOT_REACH * math.dist(last[0], last[2]) + math.hypot(mx, my)
+        searches = [(self.layout.robot_id, detection.box((cx + mx, cy + my), reach, w, h))]
         floor = []
         if self._target_px is not None:
             floor.append((self.layout.target_id, self._target_px))
@@ -408,15 +410,18 @@ class Tracker:
             ids = sorted(self._corner_px)
             turn = ids[self._frames % len(ids)]
             floor.append((turn, self._corner_px[turn]))
-        for marker_id, px in floor:
-            searches.append((marker_id, self._floor_box(px, shape)))
+        for marker_id, corners in floor:
+            searches.append((marker_id, self._floor_box(corners, shape)))
         return searches
 
     @staticmethod
     def _floor_box(corners: np.ndarray, shape: tuple[int, ...]) -> Roi:
         """The region a floor marker (the target, a corner marker) is looked for in."""
         h, w = shape[:2]
-        return detection.box(corners.mean(axis=0), 1.2 * detection.extent(corners), w, h)
+        pts = corners.tolist()
+        xs, ys = [p[0] for p in pts], [p[1] for p in pts]
+        extent = max(max(xs) - min(xs), max(ys) - min(ys))
+        return detection.box(_centre(pts), 1.2 * extent, w, h)
 
     # ------------------------------------------------------------ geometry
 
@@ -498,6 +503,11 @@ class Tracker:
         index: int,
     ) -> Observation:
         return Observation(t_s, pose, target, status, "; ".join(notes), index)
+
+
+def _centre(pts: list[list[float]]) -> tuple[float, float]:
+    """The mean of points given as [x, y] lists (summed in order, as numpy's mean of four)."""
+    return sum(p[0] for p in pts) / len(pts), sum(p[1] for p in pts) / len(pts)
 
 
 def _diagonal(corners: np.ndarray) -> float:
