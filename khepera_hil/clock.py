@@ -27,25 +27,34 @@ def prefer_latency() -> None:
     sys.setswitchinterval(min(sys.getswitchinterval(), REALTIME_SWITCH_S))
 
 
-def ask_realtime() -> tuple[int, os.sched_param] | None:
-    """Put this thread at real-time priority (FIFO, the lowest level) where the system allows it
+TIMED_LEVEL = 2
+"""Real-time level of a thread whose wake-up is the measurement: a timed move, the line's
+receiver."""
+SHARING_LEVEL = 1
+"""Real-time level of a thread that shares the interpreter with a timed one (a camera reader, the
+emulator's renderer): at ordinary priority the kernel may preempt it while it holds the
+interpreter, and the timed thread, awake on time, then waits milliseconds for it."""
+
+
+def ask_realtime(level: int = TIMED_LEVEL) -> tuple[int, os.sched_param] | None:
+    """Put this thread at real-time priority (FIFO at ``level``) where the system allows it
     (Linux, as root or with an rtprio limit): on a loaded machine an ordinary thread may wake
     milliseconds late, a real-time one at once. What it had before, None if not allowed."""
     if sys.platform != "linux":
         return None
     try:
         before = os.sched_getscheduler(0), os.sched_getparam(0)
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(level))
     except OSError:
         return None
     return before
 
 
 @contextlib.contextmanager
-def realtime_priority() -> Iterator[bool]:
+def realtime_priority(level: int = TIMED_LEVEL) -> Iterator[bool]:
     """This thread at real-time priority inside (:func:`ask_realtime`), as it was after; whether
     it got it. For a timed move: it sleeps most of the time, and must wake on time."""
-    before = ask_realtime()
+    before = ask_realtime(level)
     try:
         yield before is not None
     finally:

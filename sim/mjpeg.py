@@ -26,7 +26,7 @@ from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 
 import cv2
 
-from khepera_hil.clock import Clock
+from khepera_hil.clock import SHARING_LEVEL, Clock, ask_realtime
 from khepera_hil.robot import CameraError, FrameDropped, FrameSource
 
 log = logging.getLogger(__name__)
@@ -232,6 +232,7 @@ def _handler(frames: _Frames, client_timeout_s: float) -> type[BaseHTTPRequestHa
         timeout = client_timeout_s  # the socket's: a request line, headers and every write
 
         def do_GET(self) -> None:
+            ask_realtime(SHARING_LEVEL)  # it renders holding the interpreter the line shares
             path = self.path.split("?", 1)[0]
             try:
                 if path == STREAM_PATH:

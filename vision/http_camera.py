@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from khepera_hil.clock import Clock, WallClock
+from khepera_hil.clock import SHARING_LEVEL, Clock, WallClock, ask_realtime
 from khepera_hil.robot import CameraError, Frame, FrameDropped, FrameSource
 
 AGE_HEADER = "X-Frame-Age"
@@ -140,6 +140,7 @@ class HttpCamera(FrameSource):
         return newer or self._error is not None or self._stop.is_set()
 
     def _pump(self, response: http.client.HTTPResponse) -> None:
+        ask_realtime(SHARING_LEVEL)  # it holds the interpreter a timed move may be waiting for
         try:
             while not self._stop.is_set():
                 headers = _part_headers(response)

@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from khepera_hil.clock import SimClock, WallClock, realtime_priority
+from khepera_hil.clock import SHARING_LEVEL, TIMED_LEVEL, SimClock, WallClock, realtime_priority
 
 
 def test_sleep_until_returns_at_the_time_and_not_before():
@@ -45,3 +45,13 @@ def test_realtime_priority_is_given_back_with_the_nice_value():
     with realtime_priority() as got:
         assert os.sched_getscheduler(0) == (os.SCHED_FIFO if got else policy)
     assert (os.sched_getscheduler(0), os.getpriority(os.PRIO_PROCESS, 0)) == (policy, nice)
+
+
+def test_a_thread_sharing_the_interpreter_with_a_timed_one_ranks_below_it():
+    """Both above every ordinary thread (so the kernel does not preempt the sharer while it
+    holds the interpreter), and the timed thread first when both are ready."""
+    assert 1 <= SHARING_LEVEL < TIMED_LEVEL
+    for level in (SHARING_LEVEL, TIMED_LEVEL):
+        with realtime_priority(level) as got:
+            if got:
+                assert os.sched_getparam(0).sched_priority == level

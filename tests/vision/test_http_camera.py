@@ -9,7 +9,7 @@ from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 import numpy as np
 import pytest
 
-from khepera_hil.clock import SimClock
+from khepera_hil.clock import SHARING_LEVEL, SimClock
 from khepera_hil.robot import CameraError, Frame, FrameSource
 from sim.mjpeg import MjpegServer
 from vision.http_camera import HttpCamera, NotAnImageStream
@@ -64,6 +64,26 @@ class Page(BaseHTTPRequestHandler):
 
     def log_message(self, *args: object) -> None:
         pass
+
+
+def test_the_stream_reader_and_the_renderer_rank_just_below_a_timed_move(monkeypatch):
+    """Both hold the interpreter a timed move or the line's receiver may be waiting for: at
+    ordinary priority the kernel could preempt them in the middle (priority inversion)."""
+    import sim.mjpeg
+    import vision.http_camera
+
+    asked = []
+    for module in (sim.mjpeg, vision.http_camera):
+        monkeypatch.setattr(
+            module, "ask_realtime", lambda level, m=module.__name__: asked.append((m, level))
+        )
+    clock = SimClock(12.0)
+    with (
+        MjpegServer(Stamped(clock), 0, fps=50, clock=clock) as server,
+        HttpCamera(server.url, clock=clock) as camera,
+    ):
+        camera.read()
+    assert ("sim.mjpeg", SHARING_LEVEL) in asked and ("vision.http_camera", SHARING_LEVEL) in asked
 
 
 def test_a_web_page_or_nothing_listening_is_a_camera_error():
