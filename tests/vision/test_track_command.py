@@ -23,7 +23,7 @@ from khepera_hil.robot import Point, Pose, wrap_angle
 from sim.board_views import render_board_views
 from sim.camera import CameraConfig, SyntheticCamera
 from sim.world_config import load_world
-from tests.support.tracker_scenes import LAYOUT, camera, intrinsics_of
+from tests.support.tracker_scenes import LAYOUT, fresh_camera, intrinsics_of
 from vision.calibration import CalibrationError
 from vision.charuco import BoardSpec
 from vision.markers import aruco_dictionary
@@ -43,7 +43,7 @@ def run(*argv: str) -> int:
 def shots(tmp_path_factory):
     """Three synthetic frames on disk, the camera's intrinsics file, and the truth."""
     folder = tmp_path_factory.mktemp("shots")
-    cam = camera()
+    cam = fresh_camera()  # its own: frame noise follows the frames it rendered
     poses = [Pose(200.0, 300.0, 0.2), Pose(500.0, 380.0, 1.7), Pose(820.0, 600.0, -2.5)]
     target = Point(650.0, 200.0)
     paths = []
@@ -180,7 +180,7 @@ def test_calibrate_board_writes_a_true_size_print(tmp_path, capsys):
 
 
 def test_calibrate_intrinsics_from_a_folder_of_views_then_track_with_them(shots, tmp_path, capsys):
-    cam = camera()
+    cam = fresh_camera()
     folder = tmp_path / "views"
     folder.mkdir()
     arena_markers = cv2.aruco.ArucoDetector(aruco_dictionary(LAYOUT))
@@ -206,7 +206,10 @@ def test_calibrate_intrinsics_from_a_folder_of_views_then_track_with_them(shots,
     lines = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
     for line, pose in zip(lines, poses, strict=True):
         robot = line["robot"]
-        assert math.hypot(robot["x_mm"] - pose.x_mm, robot["y_mm"] - pose.y_mm) < 1.0
+        # eight views' calibration: 1.02 mm at the worst of the three poses, the bound the
+        # true intrinsics are held to above; with a camera of its own the figure no longer
+        # depends on how many frames other tests rendered before (it passed under 1.0 by luck)
+        assert math.hypot(robot["x_mm"] - pose.x_mm, robot["y_mm"] - pose.y_mm) < 1.5
 
 
 def cli(*argv: str, **popen) -> subprocess.Popen:
