@@ -15,7 +15,7 @@ Roi = tuple[int, int, int, int]
 FLOOR_THRESHOLD_WINDOW_PX = 13
 """The adaptive threshold's window around a floor marker (OpenCV tries 3, 13 and 23)."""
 TRACKING_THRESHOLD_WINDOW_PX = 7
-TRACKING_MIN_DIAGONAL_PX = 30.0
+TRACKING_MIN_DIAGONAL_PX = 36.0
 """The adaptive threshold's window around the robot while tracking it, for a robot marker of at
 least this diagonal (smaller ones keep ``robot_params``)."""
 
@@ -68,11 +68,11 @@ def tracking_params() -> cv2.aruco.DetectorParameters:
     """For the region around a robot marker of at least TRACKING_MIN_DIAGONAL_PX while tracking
     it: one adaptive threshold of 7 pixels, not 3 and 13, for 30 % less of the cost. Its contour
     places such a marker's corners as well or better: on driving scenes at 1280x720 (diagonal
-    ~45 px; 5 x 60 frames, 5 x 40 at 25 mm a frame) the errors stayed or fell (median position
-    0.095 -> 0.083 mm) with as few whole-frame searches. At 640x360 (~22 px) the median position
-    error rose 11-15 % and more frames fell back to a whole-frame search: small markers keep
-    ``robot_params``, and so does a whole-frame search (full and half resolution find the same
-    corners)."""
+    ~43 px; 5 x 60 frames, 5 x 40 at 25 mm a frame, raw and JPEG q80) the errors stayed or fell
+    (median position 0.095 -> 0.083 mm) with as few whole-frame searches. Smaller markers keep
+    ``robot_params``: at 960x540 (~31 px) the median heading error rose 20 % and more frames fell
+    back to a whole-frame search, at 640x360 (~21 px) the median position error rose 11-15 %. A
+    whole-frame search keeps them too (full and half resolution find the same corners)."""
     params = detector_params()
     params.adaptiveThreshWinSizeMin = params.adaptiveThreshWinSizeMax = TRACKING_THRESHOLD_WINDOW_PX
     return params
