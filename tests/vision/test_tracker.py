@@ -348,13 +348,11 @@ def test_a_robot_on_the_target_keeps_to_region_search():
     assert away.target.distance_to(target) < 1.0  # seen again where it was
 
 
-def test_a_target_that_stays_put_is_not_looked_for_again_until_it_moves():
-    cam = camera()
-    tracker = Tracker(LAYOUT, intrinsics_of(cam))
-    floor = tracker._floor_detector
-    looked: list[tuple[int, ...]] = []
+def count_floor_searches(tracker: Tracker) -> list[tuple[int, ...]]:
+    """From now on, the shape of every region the floor markers' detector is given."""
+    floor, looked = tracker._floor_detector, []
 
-    class Counting:  # the floor markers' detector, counting the regions it is given
+    class Counting:
         def detectMarkers(self, image):
             looked.append(image.shape)
             return floor.detectMarkers(image)
@@ -362,11 +360,18 @@ def test_a_target_that_stays_put_is_not_looked_for_again_until_it_moves():
         def setDetectorParameters(self, params):
             floor.setDetectorParameters(params)
 
+    tracker._floor_detector = Counting()
+    return looked
+
+
+def test_a_target_that_stays_put_is_not_looked_for_again_until_it_moves():
+    cam = camera()
+    tracker = Tracker(LAYOUT, intrinsics_of(cam))
     target = Point(700.0, 500.0)
     poses = drive(12)
     assert tracker.track(frame(cam.render(poses[0], target), 0)).target.distance_to(target) < 1
     found = tracker.detections.of(LAYOUT.target_id)[0].copy()
-    tracker._floor_detector = Counting()
+    looked = count_floor_searches(tracker)
     for i, p in enumerate(poses[1:], 1):
         obs = tracker.track(frame(cam.render(p, target), i))
         assert obs.ok and obs.target.distance_to(target) < 1.0
@@ -387,18 +392,7 @@ def test_a_corner_marker_where_it_was_is_refined_afresh_not_searched_for_again()
     poses = drive(13)
     assert tracker.track(frame(cam.render(poses[0], None), 0)).ok
     counts = dict(tracker.calibrator._count)
-    floor = tracker._floor_detector
-    looked = []
-
-    class Counting:  # the floor markers' detector, counting the regions it is given
-        def detectMarkers(self, image):
-            looked.append(image.shape)
-            return floor.detectMarkers(image)
-
-        def setDetectorParameters(self, params):
-            floor.setDetectorParameters(params)
-
-    tracker._floor_detector = Counting()
+    looked = count_floor_searches(tracker)
     truth = {i: cam.project(c) for i, c in corner_floor_points(LAYOUT).items()}
     seen: dict[int, list[np.ndarray]] = {i: [] for i in LAYOUT.corner_ids}
     for i, p in enumerate(poses[1:], 1):
