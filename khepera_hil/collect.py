@@ -5,12 +5,12 @@ Each example picks a wheel-speed pair uniformly from the allowed integers, appli
 change ``theta`` and the chord ``delta`` travelled by the axle mid-point. "At rest" means a frame
 exposed after the wheels report standing still (``E`` reads 0) and a short settle: a camera's
 latency and the motors' lag then cannot leak one speed pair into the next example. Each fix is
-the mean of a few such frames, since a real camera's noise (sensor, JPEG) differs frame to frame.
-``dt_s`` is
-the time from the speed command to the stop command, as the clock measured it. Near a wall the
-robot turns toward the arena's centre and drives back, and in front of an obstacle (proximity)
-it reverses; those moves are not examples. Each row is appended and flushed as soon as it is
-measured, so an interrupted run loses nothing and ``resume`` continues it.
+the median of a few such frames, since a real camera's noise (sensor, JPEG) differs frame to
+frame. ``dt_s`` is the time from the speed command to the stop command, as the clock measured
+it. Near a wall the robot turns toward the arena's centre and drives back, and in front of an
+obstacle (proximity) it reverses; those moves are not examples. Each row is appended and
+flushed as soon as it is measured, so an interrupted run loses nothing and ``resume`` continues
+it.
 """
 
 from __future__ import annotations
@@ -63,8 +63,9 @@ class CollectConfig:
     """Longest wait for the wheels to report standing still after a stop."""
     MAX_REST_FRAMES: ClassVar[int] = 30
     rest_frames: int = 3
-    """Frames of the robot at rest averaged into each fix (about 0.1 s at 30 fps): a lab
-    camera's heading noise differs frame to frame and three frames cut it by half."""
+    """Frames of the robot at rest whose median is each fix (about 0.1 s at 30 fps): a lab
+    camera's heading noise differs frame to frame, and the median of three drops a misread
+    frame and halves the rest."""
 
     def __post_init__(self) -> None:
         if self.n < 0 or self.dt_s <= 0 or self.margin_mm < 0:
