@@ -80,11 +80,10 @@ def tracking_params() -> cv2.aruco.DetectorParameters:
 
 def coarse_params() -> cv2.aruco.DetectorParameters:
     """For the half-resolution look at a whole frame, which only says where to look in full
-    resolution: adaptive thresholds of 3 and 13 pixels, not also 23 (a third of the cost; it
-    finds every marker the three find on the test scenes, and a miss costs a full search)."""
-    params = detector_params()
-    params.adaptiveThreshWinSizeMax = 13
-    return params
+    resolution: adaptive thresholds of 3 and 13 pixels, not also 23, as around the robot (a third
+    of the cost; it finds every marker the three find on the test scenes, and a miss costs a
+    full search)."""
+    return robot_params()
 
 
 def floor_params() -> cv2.aruco.DetectorParameters:

@@ -248,7 +248,7 @@ class Tracker:
         the region's pixels (a marker moved by about a fifth of a pixel, a hand, the robot, a
         bumped camera, a change of light) is a change."""
         ref = self._refs.get(search[0])
-        if ref is None or search[0] == self.layout.robot_id:
+        if ref is None:  # the robot's region is never kept (see _remember)
             return False
         roi, grey = ref
         d = cv2.absdiff(detection.grey(image, roi), grey)
@@ -305,8 +305,7 @@ class Tracker:
             win = min(max(round(0.3 * module_px), 2), 5)
             x0, y0 = (max(math.floor(min(v)) - win - 2, 0) for v in (xs, ys))
             x1, y1 = (math.ceil(max(v)) + win + 3 for v in (xs, ys))
-            patch = image[y0 : min(y1, h), x0 : min(x1, w)]
-            grey = patch if patch.ndim == 2 else cv2.cvtColor(patch, cv2.COLOR_BGR2GRAY)
+            grey = detection.grey(image, (x0, y0, min(x1, w), min(y1, h)))
             pts = (c - (x0, y0)).astype(np.float32).reshape(-1, 1, 2)
             cv2.cornerSubPix(grey, pts, (win, win), (-1, -1), _SUBPIX_CRITERIA)
             corners[k] = pts.reshape(4, 2).astype(np.float64) + np.array([x0, y0])
@@ -328,7 +327,7 @@ class Tracker:
         resolution when it is small, or the half-resolution look missed a marker the last
         whole-frame search found (or the robot), or a marker is not there in full resolution."""
         if max(image.shape[:2]) >= COARSE_MIN_SIDE_PX:
-            grey = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+            grey = detection.grey(image, (0, 0, image.shape[1], image.shape[0]))
             corners, ids, _ = self._coarse_detector.detectMarkers(cv2.pyrDown(grey))
             coarse = detection.detections(corners, ids, (0, 0), True)
             if self._seen_whole | {self.layout.robot_id} <= set(coarse.ids):
