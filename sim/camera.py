@@ -20,7 +20,7 @@ import cv2
 import numpy as np
 
 from khepera_hil.robot import CameraError, Frame, FrameSource, Point, Pose, arc_step
-from sim.camera_model import CameraConfig, CameraModel, Roi, translate
+from sim.camera_model import CameraConfig, CameraModel, Roi, box_around, translate
 from sim.camera_raster import (
     Patch,
     apply,
@@ -336,13 +336,13 @@ class SyntheticCamera(FrameSource):
         whole robot again at each pose gives, for a small part of the cost."""
         base, top, card = self._robot_outline(robot)
         outline = np.vstack([base, top, card])
-        own = _box(outline)
+        own = box_around(outline)  # unclipped: a robot partly off the canvas is drawn whole
         still = len(poses) == 1 and poses[0] == robot
-        moves = _moves(robot, poses)
-        plane = self._on_canvas(moves, self.layout.robot_height_mm)
+        plane = None  # the exposure poses' moves on the canvas, when it is not still
         if still:
             roi = self._model.canvas_roi(outline)
         else:  # the robot's box at every pose, a pixel to spare for the foot's parallax
+            plane = self._on_canvas(_moves(robot, poses), self.layout.robot_height_mm)
             x0, y0, x1, y1 = own
             box = np.array([[x0 - 1, y0 - 1], [x1, y0 - 1], [x1, y1], [x0 - 1, y1]], np.float64)
             roi = self._model.canvas_roi(_through(plane, box))
@@ -355,7 +355,7 @@ class SyntheticCamera(FrameSource):
             # the mean of the s x s supersamples around each one: at a pixel centre, its area
             # average (the index of pixel centres is s // 2 - (s - 1) / 2 off: the anchor)
             boxed = cv2.boxFilter(layer, cv2.CV_32F, (s, s), borderType=cv2.BORDER_CONSTANT)
-            if still:  # no blur to compute: the pixels are every s-th box mean
+            if plane is None:  # still, no blur to compute: the pixels are every s-th box mean
                 pixels = Patch(own, boxed[s // 2 :: s, s // 2 :: s])
                 self._composite(canvas, _crop(pixels, roi))
                 return
@@ -515,13 +515,6 @@ def _through(hs: np.ndarray, pts: np.ndarray) -> np.ndarray:
     """Points (m, 2) through each of the homographies (n, 3, 3): (n * m, 2)."""
     p = hs @ np.column_stack([pts, np.ones(len(pts))]).T  # (n, 3, m)
     return (p[:, :2] / p[:, 2:]).transpose(0, 2, 1).reshape(-1, 2)
-
-
-def _box(pts: np.ndarray) -> Roi:
-    """The canvas box around the points as :meth:`CameraModel.canvas_roi` draws it, unclipped
-    (a robot partly off the canvas is drawn whole, to be moved back in by the blur)."""
-    x0, y0 = math.floor(pts[:, 0].min() - 1), math.floor(pts[:, 1].min() - 1)
-    return x0, y0, math.ceil(pts[:, 0].max() + 2), math.ceil(pts[:, 1].max() + 2)
 
 
 def _crop(patch: Patch, roi: Roi) -> Patch:

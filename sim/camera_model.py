@@ -18,6 +18,15 @@ import numpy as np
 from vision.markers import MarkerLayout, card_side_mm
 
 Roi = tuple[int, int, int, int]
+
+
+def box_around(pts: np.ndarray) -> Roi:
+    """The pixel box around points (n, 2), a pixel to spare on each side, not clipped to any
+    image."""
+    x0, y0 = math.floor(pts[:, 0].min() - 1), math.floor(pts[:, 1].min() - 1)
+    return x0, y0, math.ceil(pts[:, 0].max() + 2), math.ceil(pts[:, 1].max() + 2)
+
+
 """A box of pixels: x0, y0, x1, y1 (exclusive)."""
 
 LENS_TILE_PX = 8
@@ -139,10 +148,8 @@ class CameraModel:
     def canvas_roi(self, canvas_pts: np.ndarray) -> Roi | None:
         """The canvas box around the points (a pixel to spare), or None when off the canvas."""
         w, h = self.canvas_size
-        x0 = max(0, math.floor(canvas_pts[:, 0].min() - 1))
-        y0 = max(0, math.floor(canvas_pts[:, 1].min() - 1))
-        x1 = min(w, math.ceil(canvas_pts[:, 0].max() + 2))
-        y1 = min(h, math.ceil(canvas_pts[:, 1].max() + 2))
+        x0, y0, x1, y1 = box_around(canvas_pts)
+        x0, y0, x1, y1 = max(0, x0), max(0, y0), min(w, x1), min(h, y1)
         return (x0, y0, x1, y1) if x1 > x0 and y1 > y0 else None
 
     @functools.cached_property
