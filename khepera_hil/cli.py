@@ -21,7 +21,6 @@ from collections.abc import Callable, Sequence
 from typing import NoReturn
 
 from khepera_hil import __version__, commands
-from khepera_hil.recording.sinks import wait_for_viewers
 
 EXIT_ERROR = 1
 EXIT_INTERRUPTED = 130
@@ -180,7 +179,8 @@ def _error(args: argparse.Namespace, e: Exception) -> int:
 def console() -> None:
     """The ``khepera-hil`` command: main(), then an exit that a hung live viewer cannot hold up."""
     code = main()
-    if wait_for_viewers(VIEWER_DRAIN_TIMEOUT_S):
+    sinks = sys.modules.get("khepera_hil.recording.sinks")  # no viewer without it: none to wait for
+    if sinks is not None and sinks.wait_for_viewers(VIEWER_DRAIN_TIMEOUT_S):
         logging.getLogger(__name__).warning(
             "a live viewer did not take the end of the run within %.0f s; not waiting for it "
             "(the recording file is complete)",

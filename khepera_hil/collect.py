@@ -25,6 +25,7 @@ from typing import ClassVar
 import numpy as np
 
 from khepera_hil.clock import realtime_priority
+from khepera_hil.config import MAX_REST_FRAMES, REST_FRAMES
 from khepera_hil.control import displacement, stop_safely
 from khepera_hil.dataset import DatasetWriter, Example
 from khepera_hil.robot import Observation, Point, Pose, Robot, WheelSpeeds, wrap_angle
@@ -61,8 +62,8 @@ class CollectConfig:
     """After the wheels report standing still, frames exposed this much later show it at rest."""
     rest_timeout_s: float = 2.0
     """Longest wait for the wheels to report standing still after a stop."""
-    MAX_REST_FRAMES: ClassVar[int] = 30
-    rest_frames: int = 3
+    MAX_REST_FRAMES: ClassVar[int] = MAX_REST_FRAMES
+    rest_frames: int = REST_FRAMES
     """Frames of the robot at rest whose median is each fix (about 0.1 s at 30 fps): a lab
     camera's heading noise differs frame to frame, and the median of three drops a misread
     frame and halves the rest."""

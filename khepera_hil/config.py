@@ -16,6 +16,9 @@ if TYPE_CHECKING:
     from sim.world_config import WorldConfig
 
 DEFAULT_CAMERA_PX = (1280, 720)
+REST_FRAMES = 3
+"""Frames of the robot at rest whose median is each of collect's camera fixes (its default)."""
+MAX_REST_FRAMES = 30
 
 
 @dataclass(frozen=True)

@@ -7,9 +7,9 @@ import json
 import sys
 from typing import Any
 
-from khepera_hil.collect import CollectConfig
 from khepera_hil.commands._argtypes import nonnegative_int, positive_float, ranged, step_seconds
 from khepera_hil.commands._options import add_robot_args
+from khepera_hil.config import MAX_REST_FRAMES, REST_FRAMES
 
 
 def register(subparsers: Any) -> None:
@@ -45,12 +45,12 @@ def register(subparsers: Any) -> None:
     p.add_argument(
         "--rest-frames",
         type=rest_frames_arg,
-        default=CollectConfig.rest_frames,
+        default=REST_FRAMES,
         metavar="N",
         help=(
             "frames of the robot at rest whose median is each camera fix: a lab camera's noise "
             "differs frame to frame; each frame costs a frame period "
-            f"({CollectConfig.rest_frames})"
+            f"({REST_FRAMES})"
         ),
     )
     add_robot_args(p)
@@ -62,9 +62,7 @@ def register(subparsers: Any) -> None:
     p.set_defaults(func=run, parser=p)
 
 
-rest_frames_arg = ranged(
-    int, lambda v: 1 <= v <= CollectConfig.MAX_REST_FRAMES, f"1..{CollectConfig.MAX_REST_FRAMES}"
-)
+rest_frames_arg = ranged(int, lambda v: 1 <= v <= MAX_REST_FRAMES, f"1..{MAX_REST_FRAMES}")
 
 
 def speeds_arg(text: str) -> tuple[int, int]:
