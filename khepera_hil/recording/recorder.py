@@ -505,10 +505,9 @@ class Recorder(RunLog):
         """Each changed trajectory as a row, sent with the next push (as one array of points:
         rerun converts a list of tuples point by point)."""
         for kind in sorted(self._path_dirty):
-            self._columns.row(
+            self._row(
                 f"world/robot/{kind}/path",
                 (self._rr.LineStrips2D,),
-                self._stamp(),
                 1,
                 strips=[np.asarray(self._paths[kind], dtype=np.float32)],
                 colors=[POSE_COLORS[kind]],
