@@ -229,19 +229,19 @@ class ExtendedKohonenMap:
     @property
     def fan_in(self) -> np.ndarray:
         """Fan-in weights, (rows*cols, in_dim), in input units (a copy)."""
-        return self._fan_in * self._in_scale + self._in_offset
+        return self._in_units(self._fan_in)
 
     @property
     def fan_out(self) -> np.ndarray:
         """Fan-out weights, (rows*cols, out_dim), in output units (a copy)."""
-        return self._fan_out * self._out_scale + self._out_offset
+        return self._out_units(self._fan_out)
 
     def neuron(self, k: int) -> tuple[np.ndarray, np.ndarray]:
         """Neuron ``k``'s fan-in and fan-out in their units: the same values as row ``k`` of
         :attr:`fan_in` and :attr:`fan_out`, without scaling the whole map (a step asks for one
         neuron's weights several times)."""
-        w_in = self._fan_in[k] * self._in_scale + self._in_offset
-        w_out = self._fan_out[k] * self._out_scale + self._out_offset
+        w_in = self._in_units(self._fan_in[k])
+        w_out = self._out_units(self._fan_out[k])
         return w_in, w_out
 
     @property
@@ -411,7 +411,7 @@ class ExtendedKohonenMap:
     def forward(self, x: Any) -> np.ndarray:
         """The output for input ``x``: the forward winner's fan-out (one vector or a batch)."""
         winners = np.atleast_1d(self.winner_forward(x))
-        out = self._fan_out[winners] * self._out_scale + self._out_offset  # fan_out's rows
+        out = self._out_units(self._fan_out[winners])
         return np.asarray(out[0] if np.ndim(x) == 1 else out)
 
     def winner_backward(
@@ -449,7 +449,7 @@ class ExtendedKohonenMap:
         ``None`` means ``DEFAULT_TOL_FRACTION`` x each component's standard deviation.
         """
         winners = np.atleast_1d(self.winner_backward(y, order, tol))
-        out = self._fan_in[winners] * self._in_scale + self._in_offset  # fan_in's rows
+        out = self._in_units(self._fan_in[winners])
         return np.asarray(out[0] if np.ndim(y) == 1 else out)
 
     def _ordered_competition(
@@ -675,6 +675,16 @@ class ExtendedKohonenMap:
     def _norm_out(self, y: np.ndarray) -> np.ndarray:
         normed: np.ndarray = (y - self._out_offset) / self._out_scale
         return normed
+
+    def _in_units(self, w: np.ndarray) -> np.ndarray:
+        """Fan-in weights (rows of them) back in the inputs' units: ``_norm_in`` undone."""
+        units: np.ndarray = w * self._in_scale + self._in_offset
+        return units
+
+    def _out_units(self, w: np.ndarray) -> np.ndarray:
+        """Fan-out weights back in the outputs' units: ``_norm_out`` undone."""
+        units: np.ndarray = w * self._out_scale + self._out_offset
+        return units
 
     def _require_fitted(self) -> None:
         if not self.fitted:
