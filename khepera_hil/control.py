@@ -292,8 +292,8 @@ class _GotoLoop:
         self.since_fix = self.lost = self.inside = 0
         self.sent = WheelSpeeds(0, 0)
         self.sightings: list[Point] = []
-        self._sighted: tuple[int, Point | None] = (0, None)
-        """The mean of the first n sightings, (n, mean): worked out again only when one comes."""
+        self.sighted: Point | None = None
+        """Where the camera has seen the target on average (the mean of ``sightings``)."""
         self.mapped = 0
         """Online examples the map had learned when its Figure 4 view was last recorded."""
 
@@ -305,7 +305,7 @@ class _GotoLoop:
             if self.believed is None or r.reason == GotoReason.LOST:
                 return
             self._bring_belief_forward()
-            goal = self.target or self._sighted_target()
+            goal = self.target or self.sighted
             r.target, r.believed = goal, self.believed
             if goal is None:
                 r.reason, r.detail = GotoReason.NO_TARGET, "the camera does not see the target"
@@ -346,12 +346,6 @@ class _GotoLoop:
             self.steering.record_map(self.recorder)
             self.mapped = self.adapter.learned
 
-    def _sighted_target(self) -> Point | None:
-        """Where the camera has seen the target on average (sightings are only ever added)."""
-        if self._sighted[0] != len(self.sightings):
-            self._sighted = (len(self.sightings), _mean_point(self.sightings))
-        return self._sighted[1]
-
     def _confirms_arrival(self) -> bool:
         """Whether a dead-reckoned arrival is checked with a fix first (adaptive runs do)."""
         return self.adapter is not None and self.since_fix > 0
@@ -375,6 +369,7 @@ class _GotoLoop:
                 continue
             if obs.target is not None and self.target is None:
                 self.sightings.append(obs.target)
+                self.sighted = _mean_point(self.sightings)
             if obs.ok and obs.robot is not None:
                 self._use_fix(obs.robot, obs.t_s)
                 if self.target is None and not self.sightings and attempt < self.c.max_lost:
